@@ -1,0 +1,148 @@
+"""The ``gen2sm`` command line.
+
+::
+
+    gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json]
+    gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...]
+
+``REF`` of ``estimate`` is a reference image or a folder written by ``prepare`` (its intermediate
+views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
+configuration (``--config`` names a preset or a YAML file), exactly as for
+``Gen2SM.from_config(NAME, overrides=[...])``, e.g. ``backbone=oracle backbone.mesh=duck n_views=16``.
+Errors in the input exit with status 2 and a one-line message. Progress bars go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
+    p.add_argument("--ref-elevation", type=float, default=None, metavar="DEG", help="reference camera elevation, degrees")
+    p.add_argument("--ref-mask", default=None, metavar="PATH", help="reference object mask (default: alpha or non-white)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.epilog = (
+        "KEY=VALUE arguments after the positional ones are configuration overrides, e.g. "
+        "backbone=oracle backbone.mesh=duck n_views=16 score.n_samples=4 search=cma_sgd"
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``gen2sm`` command."""
+    from gen2sm import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="gen2sm",
+        description="Single-view object pose estimation by two-side generating and matching (Gen2SM).",
+        epilog="Run 'gen2sm COMMAND --help' for the options of a command.",
+    )
+    parser.add_argument("--version", action="version", version=f"gen2sm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    est = sub.add_parser(
+        "estimate",
+        usage="gen2sm estimate [options] REF QUERY [KEY=VALUE ...]",
+        help="estimate the query's viewpoint relative to the reference",
+        description="Estimate the query camera's elevation and azimuth relative to the reference, and the relative rotation.",
+    )
+    est.add_argument("ref", metavar="REF", help="reference image, or a folder written by 'gen2sm prepare'")
+    est.add_argument("query", metavar="QUERY", help="query image")
+    est.add_argument("--query-elevation", type=float, default=None, metavar="DEG", help="initial query elevation, if known")
+    est.add_argument("--query-mask", default=None, metavar="PATH", help="query object mask")
+    est.add_argument("--json", action="store_true", help="print the result as JSON")
+    est.add_argument("--trace", action="store_true", help="with --json: include every evaluated candidate")
+    _add_common(est)
+
+    prep = sub.add_parser(
+        "prepare",
+        usage="gen2sm prepare [options] REF OUT_DIR [KEY=VALUE ...]",
+        help="generate and save a reference's intermediate views for reuse",
+        description="Prepare a reference once (the expensive generation) and save it to OUT_DIR.",
+    )
+    prep.add_argument("ref", metavar="REF", help="reference image")
+    prep.add_argument("out_dir", metavar="OUT_DIR", help="folder to write (state.safetensors, state.json, a contact sheet)")
+    _add_common(prep)
+    return parser
+
+
+def _estimator(args: argparse.Namespace):
+    from gen2sm.estimator import Gen2SM
+
+    overrides = list(args.overrides)
+    if args.quiet:
+        overrides.append("progress=false")
+    return Gen2SM.from_config(args.config, overrides)
+
+
+def _reference(est, args: argparse.Namespace):
+    from gen2sm.images import load_view
+    from gen2sm.scores.base import ReferenceState
+
+    if Path(args.ref).is_dir():
+        if args.ref_elevation is not None:
+            raise ValueError("--ref-elevation cannot change a prepared reference; prepare it again instead")
+        return ReferenceState.load(args.ref)
+    view = load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+    return est.prepare_reference(view)
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    for o in extra:
+        if o.startswith("-") or "=" not in o:
+            raise ValueError(f"unexpected argument {o!r}: overrides are KEY=VALUE (e.g. score.n_samples=4)")
+    args.overrides = extra
+    est = _estimator(args)
+    if args.command == "prepare":
+        state = _reference(est, args)
+        folder = state.save(args.out_dir)
+        n = state.tensors["views.image"].shape[0] if "views.image" in state.tensors else 0
+        print(f"prepared {Path(args.ref).name} (elevation {state.elevation:g}°, {n} intermediate views) in {folder}")
+        return 0
+    from gen2sm.images import load_view
+
+    state = _reference(est, args)
+    query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
+    pose = est.estimate(state, query)
+    if args.json:
+        out = {"reference": state.reference.name, "query": query.name, **pose.to_dict(trace=args.trace)}
+        print(json.dumps(out, indent=1))
+    else:
+        rot = "\n".join("  [" + ", ".join(f"{v:+.6f}" for v in row) + "]" for row in pose.rotation.tolist())
+        print(f"query elevation {pose.elevation:8.2f}°")
+        print(f"query azimuth   {pose.azimuth:8.2f}°  (relative to the reference, counter-clockwise seen from above)")
+        print(f"reference elevation {pose.reference_elevation:.2f}°")
+        print("rotation, reference camera -> query camera (OpenCV):")
+        print(rot)
+        print(f"score {pose.score:.6g}, {pose.rows} denoiser rows, {len(pose.trace)} candidates, {pose.seconds:.1f} s")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``gen2sm`` command; returns the exit status."""
+    # gen2sm never downloads weights: fail at once on a hub id (set HF_HUB_OFFLINE=0 to allow the hub).
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    try:
+        return _run(argv)
+    except ValueError as exc:
+        print(f"gen2sm: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gen2sm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""Compose a configuration (a name or a file, plus overrides) with Hydra and build objects from it.
+
+The configs ship **inside the package** (``gen2sm/configs``) rather than at the repository root as
+the architecture sketch had it, so that a plain ``pip install`` (not only an editable one) carries
+them. Layout::
+
+    gen2sm.yaml          primary config: group choices + shared knobs (n_views, n_samples, ...)
+    backbone/*.yaml      oracle, ...              (``backbone=NAME``)
+    score/*.yaml         two_side, two_side_paper, one_side
+    search/*.yaml        grid_sgd, grid_paper_sgd, cma_sgd, grid
+    preset/*.yaml        paper, light             (``Gen2SM.from_config(NAME)``)
+
+``compose("light", ["backbone=oracle", "backbone.mesh=duck", "n_views=16"])`` composes the primary
+config with ``preset=light`` and the overrides. ``name_or_path`` may also be a YAML file of the
+user's: it is composed as the primary config, with gen2sm's groups on the search path, so it can
+say ``defaults: [backbone: oracle, score: two_side, search: grid_sgd, preset: paper, _self_]``
+and override anything; a user's own groups can be added with ``extra_search_path``.
+
+Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the three nodes
+``backbone``, ``score`` and ``search`` are instantiated, and each result must implement its
+interface. A plugin is any importable class named by ``_target_``
+(e.g. ``score._target_=my_pkg.MyScore``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "to_yaml"]
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+PRIMARY = "gen2sm"
+
+
+def available(group: str) -> list[str]:
+    """Names of the shipped configs in a group (``backbone``, ``score``, ``search``, ``preset``)."""
+    folder = CONFIG_DIR / group
+    return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+
+
+def _hydra_compose(config_dir: Path, config_name: str, overrides: list[str]) -> DictConfig:
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    gh = GlobalHydra.instance()
+    previous = gh.hydra  # a Hydra app of the caller's, if any: restored afterwards
+    gh.clear()
+    try:
+        with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+            return hydra_compose(config_name=config_name, overrides=overrides)
+    finally:
+        gh.clear()
+        gh.hydra = previous
+
+
+def compose(
+    name_or_path: str | os.PathLike = "paper",
+    overrides: Sequence[str] = (),
+    extra_search_path: Sequence[str | os.PathLike] = (),
+) -> DictConfig:
+    """Compose a configuration.
+
+    Args:
+        name_or_path: a preset name (``"paper"``, ``"light"``) or the path of a YAML file.
+        overrides: Hydra overrides, e.g. ``["backbone=oracle", "score.n_samples=4"]``.
+        extra_search_path: more folders holding config groups (a user's own ``backbone/`` etc.).
+
+    Returns:
+        The composed config (interpolations unresolved; :func:`instantiate_node` resolves them).
+
+    Raises:
+        ValueError: unknown name, unknown group option, unknown override key, malformed override.
+    """
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = [str(o) for o in overrides]
+    for o in overrides:
+        if "=" not in o:
+            raise ValueError(f"override {o!r} is not of the form KEY=VALUE (e.g. score.n_samples=4)")
+    search = [CONFIG_DIR, *(Path(p).resolve() for p in extra_search_path)]
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.is_file():
+        if not path.is_file():
+            raise ValueError(f"config file '{path}' does not exist")
+        config_dir, config_name = path.resolve().parent, path.stem
+        search = [p for p in search if p != config_dir]
+    else:
+        name = str(name_or_path)
+        presets = available("preset")
+        if name not in presets:
+            raise ValueError(f"unknown config name {name!r}; available presets: {presets}, or pass a path to a YAML file")
+        config_dir, config_name = CONFIG_DIR, PRIMARY
+        overrides = [f"preset={name}", *overrides]
+        search = search[1:]
+    if search:
+        overrides = ["hydra.searchpath=[" + ",".join(f"file://{p}" for p in search) + "]", *overrides]
+    try:
+        return _hydra_compose(config_dir, config_name, overrides)
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise ValueError(_explain(exc)) from exc
+
+
+def _explain(exc: Exception) -> str:
+    msg = str(exc).strip()
+    first = msg.splitlines()[0] if msg else type(exc).__name__
+    if "Could not override" in msg or "Key '" in msg and "is not in struct" in msg:
+        return f"unknown config key: {first.rstrip('.')}. Use an existing key, or prefix with '+' to add a new one"
+    if "Could not find" in msg or "In 'gen2sm'" in msg and "not found" in msg:
+        groups = {g: available(g) for g in ("backbone", "score", "search", "preset")}
+        return f"unknown config option: {first.rstrip('.')}. Available: {groups}"
+    return f"invalid configuration: {first}"
+
+
+def instantiate_node(cfg: DictConfig, key: str, expected: type, **kwargs: Any) -> Any:
+    """Instantiate ``cfg[key]`` from its ``_target_`` and check it implements ``expected``.
+
+    Raises:
+        ValueError: the node is missing, has no ``_target_``, a mandatory value (``???``) is unset,
+            the target cannot be imported or constructed, or the object has the wrong type.
+    """
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+    from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
+
+    if key not in cfg or cfg[key] is None:
+        raise ValueError(f"the configuration has no '{key}' section")
+    node = cfg[key]
+    if not isinstance(node, DictConfig) or "_target_" not in node:
+        raise ValueError(f"config '{key}' must name a class with _target_")
+    try:
+        container = OmegaConf.to_container(node, resolve=True, throw_on_missing=True)
+    except MissingMandatoryValue as exc:
+        missing = exc.full_key or str(exc)
+        raise ValueError(f"config value {missing!r} must be set (e.g. {missing}=VALUE)") from exc
+    except OmegaConfBaseException as exc:
+        raise ValueError(f"config '{key}' cannot be resolved: {exc}") from exc
+    try:
+        obj = instantiate(container, _convert_="all", **kwargs)
+    except InstantiationException as exc:
+        cause = exc.__cause__ or exc
+        if isinstance(cause, ValueError):
+            raise ValueError(f"config '{key}': {cause}") from exc
+        raise ValueError(f"cannot build '{key}' from {container.get('_target_')!r}: {cause}") from exc
+    if not isinstance(obj, expected):
+        raise ValueError(
+            f"config '{key}' built a {type(obj).__module__}.{type(obj).__qualname__}, which does not implement "
+            f"{expected.__module__}.{expected.__qualname__}"
+        )
+    return obj
+
+
+def to_yaml(cfg: DictConfig) -> str:
+    """The resolved configuration as YAML (for logs and results)."""
+    return OmegaConf.to_yaml(cfg, resolve=True)

@@ -1,0 +1,22 @@
+# Primary config of gen2sm. Compose it with `Gen2SM.from_config(NAME, overrides=[...])` or
+# `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
+#
+# Groups choose implementations:   backbone=...  score=...  search=...
+# Top-level knobs are shared by the implementations and set by presets:
+defaults:
+  - _self_
+  - backbone: oracle
+  - score: two_side
+  - search: grid_sgd
+  - preset: paper
+
+n_views: 64            # N, intermediate views (two-side score)
+n_samples: 2           # M in search stages
+n_samples_refine: 2    # M in refine stages
+refine_iterations: 4   # SGD steps
+refine_lr: 1400.0      # SGD learning rate (each score config sets the value suited to its loss)
+chunk_rows: 256        # denoiser rows per model call
+seed: 0                # every random draw (noise, generation, posterior samples)
+progress: true         # progress bars on long work
+bounds:
+  elevation: [-90.0, 90.0]

@@ -1,0 +1,25 @@
+"""Data for gen2sm: synthetic objects and headless renders (:mod:`gen2sm.data.synthetic`)."""
+
+from gen2sm.data.synthetic import (
+    MESH_NAMES,
+    Render,
+    Renderer,
+    load_mesh,
+    normalise_mesh,
+    procedural_object,
+    read_render_meta,
+    save_mesh,
+    save_render,
+)
+
+__all__ = [
+    "MESH_NAMES",
+    "Render",
+    "Renderer",
+    "load_mesh",
+    "normalise_mesh",
+    "procedural_object",
+    "read_render_meta",
+    "save_mesh",
+    "save_render",
+]

@@ -1,0 +1,1076 @@
+r"""Synthetic objects and headless renders in gen2sm's conventions.
+
+This module makes test objects and renders them at a viewpoint ``(elevation, azimuth, radius)``:
+seeded procedural, clearly asymmetric, textured objects (:func:`procedural_object`), mesh files
+(OBJ with its ``.mtl``/texture, GLB/GLTF, PLY; :func:`load_mesh`) and a headless renderer
+(:class:`Renderer`, pyrender over EGL) that returns the RGB image on a white background, the mask,
+the intrinsics ``K`` and the pose. Tests, benchmarks and an "oracle" backbone (one that renders the
+object at any requested viewpoint) build on it.
+
+Conventions
+-----------
+All conventions are those of :mod:`gen2sm.geometry`, and this module converts through it:
+
+* **Object frame.** z is up, the object sits at the origin. Loaded meshes are normalised
+  (:func:`normalise_mesh`): bounding-box centre at the origin, largest bounding-box side 1, so the
+  object lies inside :math:`[-0.5, 0.5]^3` (the Zero123/Objaverse convention).
+* **Viewpoint.** Elevation :math:`\theta` (degrees above the xy-plane), azimuth :math:`\phi`
+  (degrees, ``atan2(y, x)`` of the camera centre), radius :math:`r` (object units): the camera
+  centre is :func:`gen2sm.geometry.camera_center`, it looks at the origin and has no roll (image up
+  is the projection of +z).
+* **Pose** (:attr:`Render.pose`) is the OpenCV world-to-camera matrix of
+  :func:`gen2sm.geometry.viewpoint_to_pose`: :math:`x_{cam} = R x + t`, camera x right, y down,
+  z forward.
+* **Intrinsics.** Square images of ``size`` pixels, ``fx = fy = (size / 2) / tan(fov / 2)``,
+  principal point ``(cx, cy) = (W / 2, H / 2)``. Pixel coordinates follow OpenCV: the centre of the
+  pixel in row ``i`` and column ``j`` is at ``(u, v) = (j, i)``, so a point lands in pixel
+  ``(round(v), round(u))`` with ``u = fx x / z + cx``, ``v = fy y / z + cy`` (camera coordinates).
+  The renders are made to match this exactly.
+
+Rendering is deterministic (the same viewpoint gives identical pixels, also across renderer
+instances and processes on one OpenGL implementation; another driver may differ slightly), reuses
+one scene and one offscreen context per :class:`Renderer` (only the camera moves), and the lights
+are fixed in the *world* frame, so appearance changes with the viewpoint only through geometry.
+Object pixels are never pure white (every channel is clamped to at most 250) and
+background pixels are exactly ``(255, 255, 255)``: the mask is recoverable from a saved RGB image as
+"pixel not white". The mask is the multisample coverage of each pixel (on where the object covers
+about half of it or more), so it agrees with the anti-aliased colours and with ``K``.
+
+pyrender is imported lazily, inside :class:`Renderer`, so importing this module is cheap and works
+without pyrender; ``PYOPENGL_PLATFORM`` defaults to ``egl`` (headless).
+
+Example:
+    >>> obj = procedural_object(0)
+    >>> with Renderer(obj, size=64) as renderer:  # doctest: +SKIP
+    ...     view = renderer.render(elevation=30.0, azimuth=45.0, radius=1.8)
+    >>> view.image.shape, view.mask.dtype, view.pose.shape  # doctest: +SKIP
+    ((64, 64, 3), dtype('bool'), (4, 4))
+"""
+
+from __future__ import annotations
+
+import colorsys
+import json
+import math
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Union
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+from gen2sm._checks import check_elevation, check_positive_int  # noqa: E402
+from gen2sm.geometry import camera_center, viewpoint_to_pose  # noqa: E402
+
+__all__ = [
+    "MESH_NAMES",
+    "Render",
+    "Renderer",
+    "load_mesh",
+    "normalise_mesh",
+    "procedural_object",
+    "read_render_meta",
+    "save_mesh",
+    "save_render",
+]
+
+MeshLike = Union[trimesh.Trimesh, trimesh.Scene]
+
+#: Mesh names that :func:`load_mesh` knows besides file paths (``"procedural:<seed>"`` for any seed).
+MESH_NAMES = ("duck", "procedural:<seed>")
+
+#: Largest value of any channel of an object pixel, so that object pixels are never pure white.
+MAX_OBJECT_VALUE = 250
+
+#: PNG text chunk that :func:`save_render` writes the render's metadata into.
+META_KEY = "gen2sm"
+
+# World-fixed lighting of the "lit" mode: ambient intensity (linear) and directional lights given as
+# (direction from the object towards the light, intensity). Light from above, a fill from the other
+# side and a dim one from below, so that no side of the object is left flat.
+_AMBIENT = 0.3
+_LIGHTS = (
+    ((0.45, 0.3, 0.85), 2.2),
+    ((-0.7, -0.5, 0.35), 1.0),
+    ((0.2, -0.6, -0.75), 0.6),
+)
+_ZNEAR = 0.01
+_ZFAR = 100.0
+# A pixel is on the object when its multisample coverage (alpha, 0..255) reaches this: 2 of the
+# 4 samples of pyrender's framebuffer.
+_COVERAGE = 96
+
+
+# --------------------------------------------------------------------------------------------------
+# Render record
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Render:
+    """One rendered view of an object.
+
+    Attributes:
+        image: ``(H, W, 3)`` uint8 RGB; background exactly ``(255, 255, 255)``, object pixels have
+            every channel ``<= 250``.
+        mask: ``(H, W)`` bool, True where the object covers at least about half of the pixel
+            (multisample coverage); equals ``(image != 255).any(-1)``.
+        K: ``(3, 3)`` float64 intrinsics in pixels, principal point ``(W / 2, H / 2)`` (OpenCV pixel
+            coordinates: pixel centres at integers).
+        pose: ``(4, 4)`` float64 OpenCV world-to-camera pose
+            (:func:`gen2sm.geometry.viewpoint_to_pose`).
+        elevation: degrees above the object's xy-plane.
+        azimuth: degrees, ``atan2(y, x)`` of the camera centre, as requested (not wrapped).
+        radius: distance of the camera centre from the origin, object units.
+        object_name: name of the rendered object (e.g. ``"duck"``, ``"procedural:3"``).
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    pose: np.ndarray
+    elevation: float
+    azimuth: float
+    radius: float
+    object_name: str
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """JSON-serialisable metadata of the view.
+
+        Returns:
+            ``{"viewpoint": {"elevation", "azimuth", "radius"}, "K": 3x3 nested list,
+            "pose": 4x4 nested list, "object": name}``; angles in degrees.
+        """
+        return {
+            "viewpoint": {
+                "elevation": float(self.elevation),
+                "azimuth": float(self.azimuth),
+                "radius": float(self.radius),
+            },
+            "K": np.asarray(self.K, dtype=np.float64).tolist(),
+            "pose": np.asarray(self.pose, dtype=np.float64).tolist(),
+            "object": str(self.object_name),
+        }
+
+
+# --------------------------------------------------------------------------------------------------
+# Procedural objects
+# --------------------------------------------------------------------------------------------------
+
+
+def _orient_outward(vertices: np.ndarray, faces: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """Flip faces whose normal points towards ``center`` (valid for convex parts around it)."""
+    tri = vertices[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    outward = np.einsum("ij,ij->i", normal, tri.mean(axis=1) - center) >= 0
+    faces = faces.copy()
+    faces[~outward] = faces[~outward][:, ::-1]
+    return faces
+
+
+def _grid_faces(n_rows: int, n_cols: int, offset: int, wrap: bool = False) -> np.ndarray:
+    """Triangles of a ``(n_rows + 1) x n_cols`` vertex grid (``n_cols + 1`` unless ``wrap``)."""
+    width = n_cols if wrap else n_cols + 1
+    i, j = np.meshgrid(np.arange(n_rows), np.arange(n_cols), indexing="ij")
+    a = i * width + j
+    b = i * width + (j + 1) % width if wrap else a + 1
+    c, d = a + width, b + width
+    tris = np.concatenate([np.stack([a, b, d], -1), np.stack([a, d, c], -1)], axis=0)
+    return tris.reshape(-1, 3) + offset
+
+
+def _segments(length: float, edge: float, minimum: int = 1) -> int:
+    return max(minimum, int(math.ceil(length / edge)))
+
+
+def _box(size: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Box centred at the origin; each side a grid with its own vertices (sharp edges)."""
+    half = 0.5 * np.asarray(size, dtype=np.float64)
+    counts = [_segments(s, edge) for s in size]
+    vertices, faces = [], []
+    n = 0
+    for axis in range(3):
+        u_ax, v_ax = [a for a in range(3) if a != axis]
+        us = np.linspace(-half[u_ax], half[u_ax], counts[u_ax] + 1)
+        vs = np.linspace(-half[v_ax], half[v_ax], counts[v_ax] + 1)
+        uu, vv = np.meshgrid(us, vs, indexing="ij")
+        for sign in (-1.0, 1.0):
+            p = np.zeros((uu.size, 3))
+            p[:, axis] = sign * half[axis]
+            p[:, u_ax] = uu.ravel()
+            p[:, v_ax] = vv.ravel()
+            vertices.append(p)
+            faces.append(_grid_faces(counts[u_ax], counts[v_ax], n))
+            n += len(p)
+    v, f = np.concatenate(vertices), np.concatenate(faces)
+    return v, _orient_outward(v, f, np.zeros(3))
+
+
+def _disc(radius: float, z: float, n_around: int, edge: float, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat disc at height ``z`` as rings around a centre vertex (rim matches a side's rim)."""
+    n_rings = _segments(radius, edge)
+    angles = np.linspace(0.0, 2.0 * np.pi, n_around, endpoint=False)
+    radii = np.linspace(0.0, 1.0, n_rings + 1)[1:] * radius
+    rings = np.stack(
+        [
+            np.outer(radii, np.cos(angles)).ravel(),
+            np.outer(radii, np.sin(angles)).ravel(),
+            np.full(radii.size * n_around, z),
+        ],
+        axis=-1,
+    )
+    vertices = np.concatenate([[[0.0, 0.0, z]], rings])
+    j = np.arange(n_around)
+    fan = np.stack([np.zeros(n_around, dtype=np.int64), 1 + j, 1 + (j + 1) % n_around], -1)
+    faces = [fan + offset]
+    if n_rings > 1:
+        faces.append(_grid_faces(n_rings - 1, n_around, offset + 1, wrap=True))
+    return vertices, np.concatenate(faces)
+
+
+def _cylinder(
+    radius: float, height: float, edge: float, top_radius: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cylinder (a truncated cone with ``top_radius``, a cone if 0) along z, centred, capped."""
+    top = radius if top_radius is None else top_radius
+    n_around = _segments(2.0 * np.pi * radius, edge, minimum=16)
+    n_up = _segments(math.hypot(height, radius - top), edge)
+    angles = np.linspace(0.0, 2.0 * np.pi, n_around, endpoint=False)
+    t = np.linspace(0.0, 1.0, n_up + 1)
+    ring_r = radius + (top - radius) * t
+    ring_z = -0.5 * height + height * t
+    side = np.stack(
+        [
+            np.outer(ring_r, np.cos(angles)).ravel(),
+            np.outer(ring_r, np.sin(angles)).ravel(),
+            np.repeat(ring_z, n_around),
+        ],
+        axis=-1,
+    )
+    vertices = [side]
+    faces = [_grid_faces(n_up, n_around, 0, wrap=True)]
+    n = len(side)
+    caps = [(radius, -0.5 * height)] + ([(top, 0.5 * height)] if top > 0 else [])
+    for cap_r, cap_z in caps:
+        v, f = _disc(cap_r, cap_z, n_around, edge, n)
+        vertices.append(v)
+        faces.append(f)
+        n += len(v)
+    v, f = np.concatenate(vertices), np.concatenate(faces)
+    tri = v[f]
+    keep = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) > 1e-12
+    return v, _orient_outward(v, f[keep], np.zeros(3))
+
+
+def _ellipsoid(radii: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ellipsoid centred at the origin from a uniformly subdivided icosphere."""
+    r = float(np.max(radii))
+    subdivisions = int(np.clip(math.ceil(math.log2(max(1.1 * r / edge, 1.0))), 1, 5))
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    v = np.asarray(sphere.vertices, dtype=np.float64) * np.asarray(radii)
+    return v, _orient_outward(v, np.asarray(sphere.faces, dtype=np.int64), np.zeros(3))
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _part_geometry(kind: str, dims: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
+    if kind == "box":
+        return _box(dims, edge)
+    if kind == "cylinder":
+        return _cylinder(dims[0], dims[1], edge)
+    if kind == "cone":  # slightly blunt, so that the tip is not thinner than a pixel
+        return _cylinder(dims[0], dims[1], edge, top_radius=0.15 * dims[0])
+    return _ellipsoid(dims, edge)
+
+
+def _pattern(
+    points: np.ndarray, kind: str, direction: np.ndarray, frequency: float, phase: float
+) -> np.ndarray:
+    """Per-vertex brightness factor in {0.5, 1.0}: stripes or a 3-D checker of the position."""
+    if kind == "stripes":
+        on = np.sin(2.0 * np.pi * frequency * points @ direction + phase) >= 0.0
+    else:
+        cells = np.floor(frequency * points + phase / (2.0 * np.pi)).astype(np.int64)
+        on = cells.sum(axis=1) % 2 == 0
+    return np.where(on, 1.0, 0.5)
+
+
+def procedural_object(seed: int, n_parts: int | None = None) -> trimesh.Trimesh:
+    """A seeded, deterministic, clearly asymmetric, textured object made of primitives.
+
+    The object is the concatenation of ``n_parts`` primitives (boxes, cylinders, cones, ellipsoids)
+    of random sizes and orientations: a body at the origin and parts attached at random points of the
+    surface of earlier parts, hence off-axis. Each part has its own colour (hues spread around the
+    colour wheel) modulated by a stripe or checker pattern of the vertex position; the parts are
+    meshed finely (edges of at most about 0.03 units) so the pattern shows through per-vertex
+    colours. Colours are saturated and at most 230 per channel, well apart from the white
+    background. Flat sides have their own vertices, so boxes and caps render with sharp edges.
+
+    Args:
+        seed: non-negative integer; the same seed gives the identical mesh on every call.
+        n_parts: number of primitives, 3 to 16; ``None`` draws 3 to 6 from the seed.
+
+    Returns:
+        A :class:`trimesh.Trimesh` with per-vertex colours (``visual.kind == "vertex"``), normalised
+        (:func:`normalise_mesh`: bounding-box centre at the origin, largest side 1), z-up, with
+        ``metadata["name"] == f"procedural:{seed}"``.
+
+    Raises:
+        ValueError: if ``seed`` is not a non-negative integer or ``n_parts`` not an integer in [3, 16].
+
+    Example:
+        >>> mesh = procedural_object(7)
+        >>> bool(abs(mesh.extents.max() - 1.0) < 1e-9), mesh.visual.kind
+        (True, 'vertex')
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    rng = np.random.default_rng([seed, 0x6E2])
+    if n_parts is None:
+        n_parts = int(rng.integers(3, 7))
+    else:
+        n_parts = check_positive_int(n_parts, "n_parts")
+        if not 3 <= n_parts <= 16:
+            raise ValueError(f"n_parts must be in [3, 16] (fewer parts may be symmetric), got {n_parts}")
+
+    # Layout: draw every part's shape, size, orientation and position (coarse meshes for attachment).
+    kinds = ("box", "cylinder", "cone", "ellipsoid")
+    hue0 = rng.random()
+    parts = []
+    for i in range(n_parts):
+        if i == 0:  # the body
+            kind = ("box", "box", "cylinder", "ellipsoid")[int(rng.integers(4))]
+            if kind == "box":
+                dims = rng.uniform(0.3, 0.7, size=3)
+            elif kind == "cylinder":
+                dims = np.array([rng.uniform(0.15, 0.3), rng.uniform(0.4, 0.8)])
+            else:
+                dims = rng.uniform(0.18, 0.35, size=3)
+            rotation = _random_rotation(rng)
+            parts.append(dict(kind=kind, dims=dims, rotation=rotation, center=np.zeros(3)))
+        else:  # limbs and knobs attached at a random surface point of an earlier part, sticking out
+            kind = kinds[int(rng.integers(len(kinds)))]
+            if kind == "box":
+                dims = rng.uniform(0.12, 0.4, size=3)
+            elif kind == "cylinder":
+                dims = np.array([rng.uniform(0.05, 0.13), rng.uniform(0.3, 0.7)])
+            elif kind == "cone":
+                dims = np.array([rng.uniform(0.08, 0.18), rng.uniform(0.25, 0.55)])
+            else:
+                dims = rng.uniform(0.08, 0.22, size=3)
+            target = parts[int(rng.integers(i))]
+            coarse, _ = _part_geometry(target["kind"], target["dims"], 0.05)
+            anchor = coarse[int(rng.integers(len(coarse)))] @ target["rotation"].T + target["center"]
+            out = anchor - target["center"]
+            out /= max(float(np.linalg.norm(out)), 1e-9)
+            if kind in ("cylinder", "cone"):  # the axis points away from the parent, tilted
+                axis = out + 0.5 * rng.normal(size=3)
+                axis /= np.linalg.norm(axis)
+                rotation = _random_rotation(rng)
+                helper = rotation[:, 0] - (rotation[:, 0] @ axis) * axis
+                helper /= np.linalg.norm(helper)
+                rotation = np.stack([helper, np.cross(axis, helper), axis], axis=1)
+                center = anchor + axis * 0.35 * dims[1]
+            else:
+                rotation = _random_rotation(rng)
+                center = anchor + out * 0.3 * float(np.min(dims))
+            parts.append(dict(kind=kind, dims=dims, rotation=rotation, center=center))
+        part = parts[-1]
+        hue = (hue0 + i * 0.618034) % 1.0
+        colour = colorsys.hsv_to_rgb(hue, rng.uniform(0.55, 0.9), rng.uniform(0.65, 0.9))
+        direction = rng.normal(size=3)
+        pattern = dict(
+            kind="stripes" if rng.random() < 0.6 else "checker",
+            direction=direction / np.linalg.norm(direction),
+            frequency=rng.uniform(4.0, 7.0),
+            phase=rng.uniform(0.0, 2.0 * np.pi),
+        )
+        part.update(colour=colour, pattern=pattern)
+
+    # Scale of the final normalisation, from the coarse layout, to mesh at the final resolution.
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for p in parts:
+        v, _ = _part_geometry(p["kind"], p["dims"], 0.05)
+        w = v @ p["rotation"].T + p["center"]
+        lo, hi = np.minimum(lo, w.min(0)), np.maximum(hi, w.max(0))
+    scale = 1.0 / float(np.max(hi - lo))
+    offset = 0.5 * (lo + hi)
+    edge = 0.03 / scale
+
+    vertices, faces, colours = [], [], []
+    n = 0
+    for p in parts:
+        v, f = _part_geometry(p["kind"], p["dims"], edge)
+        w = v @ p["rotation"].T + p["center"]
+        pat = p["pattern"]
+        shade = _pattern((w - offset) * scale, pat["kind"], pat["direction"], pat["frequency"], pat["phase"])
+        rgb = np.clip(np.asarray(p["colour"])[None, :] * shade[:, None], 0.0, 0.9)
+        vertices.append(w)
+        faces.append(f + n)
+        colours.append(np.concatenate([np.round(rgb * 255.0), np.full((len(w), 1), 255.0)], axis=1))
+        n += len(w)
+    mesh = trimesh.Trimesh(
+        vertices=np.concatenate(vertices),
+        faces=np.concatenate(faces),
+        vertex_colors=np.concatenate(colours).astype(np.uint8),
+        process=False,
+    )
+    mesh = normalise_mesh(mesh)
+    mesh.metadata["name"] = f"procedural:{seed}"
+    return mesh
+
+
+# --------------------------------------------------------------------------------------------------
+# Mesh loading, saving and normalisation
+# --------------------------------------------------------------------------------------------------
+
+
+def normalise_mesh(mesh: MeshLike) -> MeshLike:
+    """Centre and scale a mesh into the unit cube :math:`[-0.5, 0.5]^3`.
+
+    Translates so that the axis-aligned bounding-box centre is at the origin and scales uniformly so
+    that the largest bounding-box side is 1 (Zero123/Objaverse convention). Orientation is kept.
+
+    Args:
+        mesh: a :class:`trimesh.Trimesh` or :class:`trimesh.Scene` (transforms of its graph count).
+
+    Returns:
+        A normalised copy of the same type; the input is not modified. Visuals (vertex colours,
+        textures) and metadata are kept.
+
+    Raises:
+        ValueError: if ``mesh`` is not a Trimesh/Scene, is empty or has zero extent.
+    """
+    if not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
+        raise ValueError(f"mesh must be a trimesh.Trimesh or trimesh.Scene, got {type(mesh).__name__}")
+    bounds = mesh.bounds
+    if bounds is None or not np.all(np.isfinite(bounds)):
+        raise ValueError("mesh is empty (no vertices); cannot normalise it")
+    extent = float(np.max(bounds[1] - bounds[0]))
+    if not extent > 0.0:
+        raise ValueError("mesh has zero extent (all vertices coincide); cannot normalise it")
+    transform = np.eye(4)
+    transform[:3, :3] /= extent
+    transform[:3, 3] = -0.5 * (bounds[0] + bounds[1]) / extent
+    out = mesh.copy()
+    out.apply_transform(transform)
+    if isinstance(mesh, trimesh.Trimesh):
+        out.metadata.update(mesh.metadata)
+    return out
+
+
+_Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+
+
+def _duck_path() -> Path:
+    try:
+        import pybullet_data
+    except ImportError as exc:
+        raise ValueError(
+            "the 'duck' mesh comes from pybullet's data files, but pybullet is not installed; "
+            "`pip install pybullet`, or pass the path of a mesh file"
+        ) from exc
+    path = Path(pybullet_data.getDataPath()) / "duck.obj"
+    if not path.is_file():
+        raise ValueError("pybullet_data has no duck.obj; reinstall with `pip install pybullet`")
+    return path
+
+
+def _as_single(loaded: Any, source: str) -> MeshLike:
+    """Trimesh if the loaded object holds one triangle mesh, else a Scene of its triangle meshes."""
+    if isinstance(loaded, trimesh.Trimesh):
+        mesh = loaded
+    elif isinstance(loaded, trimesh.Scene):
+        names = [
+            node
+            for node in loaded.graph.nodes_geometry
+            if isinstance(loaded.geometry.get(loaded.graph[node][1]), trimesh.Trimesh)
+        ]
+        if not names:
+            raise ValueError(f"{source} holds no triangle mesh")
+        if len(names) == 1:
+            transform, geometry_name = loaded.graph[names[0]]
+            mesh = loaded.geometry[geometry_name].copy()
+            mesh.apply_transform(transform)
+        else:
+            return loaded
+    else:
+        raise ValueError(f"{source} holds no triangle mesh (got {type(loaded).__name__})")
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{source} holds a mesh without faces")
+    return mesh
+
+
+def load_mesh(path_or_name: str | os.PathLike, up: str = "z") -> MeshLike:
+    """Load a mesh by name or file, z-up and normalised.
+
+    Names: ``"duck"`` is the textured duck of ``pybullet_data`` (``duck.obj`` with ``duckCM.png``,
+    a y-up file, rotated to z-up so that it stands on its feet at low z); ``"procedural:<seed>"`` is
+    :func:`procedural_object` ``(seed)``. Anything else is a file path read by trimesh: OBJ (with its
+    ``.mtl`` and texture images next to it), GLB/GLTF, PLY, ... Textures and vertex colours are kept.
+
+    Args:
+        path_or_name: a name of :data:`MESH_NAMES` or the path of a mesh file.
+        up: the up axis of the file, ``"z"`` (kept) or ``"y"`` (rotated by +90° about x, so that
+            +y becomes +z, right-handed; glTF files from the wild are usually y-up). Ignored for
+            names, which know their orientation.
+
+    Returns:
+        A :class:`trimesh.Trimesh` when the file holds one mesh, else a :class:`trimesh.Scene`;
+        normalised (:func:`normalise_mesh`), with ``metadata["name"]`` set to the name or the file
+        name.
+
+    Raises:
+        ValueError: unknown name or missing file (the message lists the names), unreadable file,
+            a file without triangles, a bad ``up``, or pybullet missing for ``"duck"``.
+    """
+    if not isinstance(path_or_name, (str, os.PathLike)):
+        raise ValueError(
+            f"path_or_name must be a mesh name or a file path, got {type(path_or_name).__name__}"
+        )
+    if up not in ("z", "y"):
+        raise ValueError(f"up must be 'z' or 'y' (the up axis of the file), got {up!r}")
+    text = os.fspath(path_or_name)
+    if isinstance(path_or_name, str) and text.startswith("procedural:"):
+        seed_text = text.split(":", 1)[1]
+        if not seed_text.strip().isdigit():
+            raise ValueError(
+                f"procedural meshes are named 'procedural:<non-negative integer seed>', got {text!r}"
+            )
+        return procedural_object(int(seed_text))
+    if isinstance(path_or_name, str) and text == "duck":
+        path, up, name = _duck_path(), "y", "duck"
+    else:
+        path = Path(text)
+        name = path.name
+        if not path.is_file():
+            raise ValueError(
+                f"unknown mesh {text!r}: not a known name and no such file; known names are "
+                f"{', '.join(repr(n) for n in MESH_NAMES)}, and the path of an OBJ/GLB/GLTF/PLY file "
+                "also works"
+            )
+    try:
+        loaded = trimesh.load(str(path))
+    except Exception as exc:  # trimesh raises many exception types on bad files
+        raise ValueError(f"could not read mesh file {name!r}: {exc}") from exc
+    mesh = _as_single(loaded, f"mesh file {name!r}")
+    if up == "y":
+        mesh = mesh.copy()
+        mesh.apply_transform(_Y_UP_TO_Z_UP)
+    mesh = normalise_mesh(mesh)
+    mesh.metadata["name"] = name
+    return mesh
+
+
+def save_mesh(mesh: MeshLike, path: str | os.PathLike) -> None:
+    """Write a mesh to ``.obj`` (with ``.mtl``/texture files next to it when textured) or ``.glb``.
+
+    Vertex colours are kept in both formats; coordinates are written as they are (no axis change),
+    so :func:`load_mesh` ``(path)`` with the default ``up="z"`` reads the object back in the same
+    frame.
+
+    Args:
+        mesh: a :class:`trimesh.Trimesh` or :class:`trimesh.Scene`.
+        path: destination; its suffix (``.obj`` or ``.glb``) picks the format. The folder must exist.
+
+    Raises:
+        ValueError: on another suffix, a non-mesh input or a missing folder.
+    """
+    if not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
+        raise ValueError(f"mesh must be a trimesh.Trimesh or trimesh.Scene, got {type(mesh).__name__}")
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".obj", ".glb"):
+        raise ValueError(f"save_mesh writes .obj or .glb files, got {path.name!r}")
+    if not path.parent.is_dir():
+        raise ValueError(f"the folder of {path.name!r} does not exist")
+    if suffix == ".obj":
+        mesh.export(str(path), file_type="obj", include_normals=True)
+    else:
+        mesh.export(str(path), file_type="glb")
+
+
+# --------------------------------------------------------------------------------------------------
+# Renderer
+# --------------------------------------------------------------------------------------------------
+
+
+def _import_pyrender():
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    try:
+        import pyrender
+    except ImportError as exc:
+        raise ImportError(
+            "gen2sm.data.synthetic.Renderer needs pyrender (`pip install pyrender`) and an OpenGL "
+            "platform (headless: PYOPENGL_PLATFORM=egl with EGL/Mesa)"
+        ) from exc
+    return pyrender
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _light_pose(direction: tuple[float, float, float]) -> np.ndarray:
+    """World pose of a directional light shining from ``direction`` towards the origin (along -z)."""
+    z = np.asarray(direction, dtype=np.float64)
+    z /= np.linalg.norm(z)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, np.cross(z, x), z
+    return pose
+
+
+def _winding_number(point: np.ndarray, triangles: np.ndarray) -> float:
+    """Generalised winding number of ``point`` w.r.t. outward-oriented triangles ``(F, 3, 3)``.
+
+    About 1 inside a closed surface (n inside n overlapping ones), 0 outside, and robust to small
+    holes (Jacobson et al. 2013); the solid angles use the Van Oosterom-Strackee formula.
+    """
+    d = triangles - point
+    a, b, c = d[:, 0], d[:, 1], d[:, 2]
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    det = np.einsum("ij,ij->i", a, np.cross(b, c))
+    div = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", a, c) * lb
+    div = div + np.einsum("ij,ij->i", b, c) * la
+    return float(2.0 * np.arctan2(det, div).sum() / (4.0 * np.pi))
+
+
+def _as_viewpoint_number(x: Any, name: str) -> float:
+    arr = np.asarray(x.detach().cpu() if hasattr(x, "detach") else x)
+    if arr.size != 1 or arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be a single real number, got {x!r}")
+    value = float(arr.reshape(()))
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+class Renderer:
+    """Headless renderer of one object at viewpoints ``(elevation, azimuth, radius)``.
+
+    One pyrender scene and one offscreen GL context are made at construction; each render only moves
+    the camera, so renders are fast and deterministic. The object is rendered as given (no
+    normalisation; :func:`load_mesh` and :func:`procedural_object` already normalise). Materials are
+    rendered non-metallic and rough, so shading is close to diffuse. Back faces are drawn (meshes
+    with inconsistent winding show no holes).
+
+    Args:
+        mesh: a :class:`trimesh.Trimesh`, a :class:`trimesh.Scene` or a name/path for
+            :func:`load_mesh`.
+        size: image width = height in pixels.
+        fov: vertical = horizontal field of view in degrees, in (0, 180); the default 49.1° is the
+            Zero123 camera (35 mm lens on a 32 mm sensor).
+        lighting: ``"lit"``: ambient light plus three directional lights fixed in the world frame
+            (from above, a fill from the side, a dim one from below); ``"flat"``: unlit, the pixels
+            are the surface colours (pyrender's FLAT mode).
+        name: object name stored in each :class:`Render`; default ``mesh.metadata["name"]``, the
+            name/file name given, or ``"mesh"``.
+
+    Raises:
+        ValueError: on a bad ``size``, ``fov``, ``lighting`` or mesh.
+        ImportError: if pyrender is not installed.
+
+    Example:
+        >>> with Renderer("procedural:0", size=64, lighting="flat") as r:  # doctest: +SKIP
+        ...     views = r.render_many([(0.0, az, 1.8) for az in (0.0, 90.0, 180.0)])
+    """
+
+    def __init__(
+        self,
+        mesh: MeshLike | str | os.PathLike,
+        size: int = 128,
+        fov: float = 49.1,
+        lighting: str = "lit",
+        *,
+        name: str | None = None,
+    ) -> None:
+        self._renderer = None
+        self._size = check_positive_int(size, "size")
+        fov = _as_viewpoint_number(fov, "fov")
+        if not 0.0 < fov < 180.0:
+            raise ValueError(f"fov must be in (0, 180) degrees, got {fov:g}")
+        if lighting not in ("lit", "flat"):
+            raise ValueError(f"lighting must be 'lit' or 'flat', got {lighting!r}")
+        if isinstance(mesh, (str, os.PathLike)):
+            mesh = load_mesh(mesh)
+        elif not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
+            raise ValueError(
+                "mesh must be a trimesh.Trimesh, trimesh.Scene, mesh name or file path, "
+                f"got {type(mesh).__name__}"
+            )
+        geometries = self._geometries(mesh)
+        if not geometries:
+            raise ValueError("mesh holds no triangles to render")
+        self._fov = fov
+        self._lighting = lighting
+        self._name = str(name if name is not None else (mesh.metadata.get("name") or "mesh"))
+        self._bounds = np.asarray(mesh.bounds, dtype=np.float64)
+        self._triangles = np.concatenate(
+            [
+                trimesh.transform_points(np.asarray(g.vertices, dtype=np.float64), T)[np.asarray(g.faces)]
+                for g, T in geometries
+            ]
+        )
+        self._points = np.unique(self._triangles.reshape(-1, 3), axis=0)
+        self._extent = float(np.max(np.abs(self._bounds)))
+
+        f = 0.5 * self._size / math.tan(math.radians(fov) / 2.0)
+        c = 0.5 * self._size
+        self._K = np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
+
+        pyrender = _import_pyrender()
+        self._pyrender = pyrender
+        self._scene = pyrender.Scene(bg_color=[1.0, 1.0, 1.0, 0.0], ambient_light=[_AMBIENT] * 3)
+        for geometry, transform in geometries:
+            self._scene.add(self._pyrender_mesh(geometry), pose=transform)
+        if lighting == "lit":
+            for direction, intensity in _LIGHTS:
+                light = pyrender.DirectionalLight(color=np.ones(3), intensity=intensity)
+                self._scene.add(light, pose=_light_pose(direction))
+        # pyrender's pixel (i, j) covers [j, j + 1) x [i, i + 1) with its principal point; OpenCV puts
+        # pixel centres at integers, hence the half-pixel shift that makes the render match K.
+        self._zfar = _ZFAR
+        self._camera = pyrender.IntrinsicsCamera(f, f, c + 0.5, c + 0.5, znear=_ZNEAR, zfar=self._zfar)
+        self._camera_node = self._scene.add(self._camera, pose=np.eye(4))
+        self._flags = pyrender.RenderFlags.SKIP_CULL_FACES | pyrender.RenderFlags.RGBA
+        if lighting == "flat":
+            self._flags |= pyrender.RenderFlags.FLAT
+        self._renderer = pyrender.OffscreenRenderer(self._size, self._size)
+
+    # -- construction helpers ----------------------------------------------------------------------
+
+    @staticmethod
+    def _geometries(mesh: MeshLike) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
+        if isinstance(mesh, trimesh.Trimesh):
+            return [(mesh, np.eye(4))] if len(mesh.faces) else []
+        out = []
+        for node in mesh.graph.nodes_geometry:
+            transform, geometry_name = mesh.graph[node]
+            geometry = mesh.geometry.get(geometry_name)
+            if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+                out.append((geometry, np.asarray(transform, dtype=np.float64)))
+        return out
+
+    def _pyrender_mesh(self, geometry: trimesh.Trimesh):
+        pyrender = self._pyrender
+        kind = geometry.visual.kind if geometry.visual.defined else None
+        if kind == "texture":
+            mesh = pyrender.Mesh.from_trimesh(geometry, smooth=True)
+            for primitive in mesh.primitives:
+                material = primitive.material
+                material.alphaMode = "OPAQUE"
+                material.metallicFactor = 0.0
+                material.roughnessFactor = 1.0
+                # Opaque: the alpha channel of the output is the coverage that the mask is made of.
+                factor = np.array(material.baseColorFactor, dtype=np.float64)
+                factor[3] = 1.0
+                material.baseColorFactor = factor
+                texture = material.baseColorTexture
+                source = None if texture is None else getattr(texture, "source", None)
+                if isinstance(source, np.ndarray) and source.ndim == 3 and source.shape[2] == 4:
+                    source = np.array(source)
+                    source[..., 3] = 255 if source.dtype == np.uint8 else 1.0
+                    material.baseColorTexture = source
+            return mesh
+        material = pyrender.MetallicRoughnessMaterial(
+            alphaMode="OPAQUE", baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=1.0
+        )
+        if kind == "face":
+            smooth = False
+            colors = np.repeat(np.asarray(geometry.visual.face_colors, dtype=np.float64), 3, axis=0) / 255.0
+        elif kind == "vertex":
+            smooth = True
+            colors = np.asarray(geometry.visual.vertex_colors, dtype=np.float64) / 255.0
+        else:
+            smooth = True
+            colors = np.tile([0.6, 0.6, 0.6, 1.0], (len(geometry.vertices), 1))
+        colors = colors.copy()
+        colors[:, 3] = 1.0
+        if self._lighting == "lit":
+            # The lit shader multiplies vertex colours in linear space before its gamma 1/2.2; decode
+            # them from sRGB first, as the shader does for textures, so colours look as in flat mode.
+            colors[:, :3] = _srgb_to_linear(colors[:, :3])
+        if smooth:
+            positions = np.asarray(geometry.vertices, dtype=np.float32)
+            normals = np.asarray(geometry.vertex_normals, dtype=np.float32)
+            indices = np.asarray(geometry.faces, dtype=np.uint32)
+        else:
+            positions = np.asarray(geometry.vertices[geometry.faces].reshape(-1, 3), dtype=np.float32)
+            normals = np.repeat(np.asarray(geometry.face_normals, dtype=np.float32), 3, axis=0)
+            indices = None
+        primitive = pyrender.Primitive(
+            positions=positions,
+            normals=normals,
+            color_0=colors.astype(np.float32),
+            indices=indices,
+            material=material,
+            mode=pyrender.constants.GLTF.TRIANGLES,
+        )
+        return pyrender.Mesh(primitives=[primitive])
+
+    # -- public API --------------------------------------------------------------------------------
+
+    @property
+    def K(self) -> np.ndarray:
+        """``(3, 3)`` float64 intrinsics in pixels.
+
+        ``fx = fy = (size / 2) / tan(fov / 2)``, ``cx = cy = size / 2``; a copy.
+        """
+        return self._K.copy()
+
+    @property
+    def size(self) -> int:
+        """Image width = height in pixels."""
+        return self._size
+
+    @property
+    def fov(self) -> float:
+        """Field of view in degrees (vertical = horizontal)."""
+        return self._fov
+
+    @property
+    def lighting(self) -> str:
+        """``"lit"`` or ``"flat"``."""
+        return self._lighting
+
+    @property
+    def object_name(self) -> str:
+        """Name stored in each :class:`Render`."""
+        return self._name
+
+    def _check_viewpoint(self, elevation: Any, azimuth: Any, radius: Any) -> tuple[float, float, float]:
+        el = _as_viewpoint_number(elevation, "elevation")
+        check_elevation(el)
+        az = _as_viewpoint_number(azimuth, "azimuth")
+        r = _as_viewpoint_number(radius, "radius")
+        if r <= 0.0:
+            raise ValueError(f"radius must be positive (distance of the camera from the origin), got {r:g}")
+        center = camera_center(el, az, r).numpy()
+        lo, hi = self._bounds[0] - _ZNEAR, self._bounds[1] + _ZNEAR
+        if np.all(center > lo) and np.all(center < hi) and _winding_number(center, self._triangles) > 0.5:
+            raise ValueError(
+                f"radius {r:g} puts the camera inside the object (it reaches {self._extent:.3g} from "
+                f"the origin along an axis); use a larger radius"
+            )
+        return el, az, r
+
+    def render(self, elevation: float, azimuth: float, radius: float = 1.8) -> Render:
+        """Render the object from one viewpoint.
+
+        Args:
+            elevation: degrees above the object's xy-plane, in [-90, 90].
+            azimuth: degrees, ``atan2(y, x)`` of the camera centre (any finite value).
+            radius: distance of the camera centre from the origin in object units (> 0, the camera
+                outside the object; a camera inside the bounding box but outside the surface is fine,
+                parts nearer than 0.01 are clipped).
+
+        Returns:
+            A :class:`Render` with ``pose = viewpoint_to_pose(elevation, azimuth, radius)``.
+
+        Raises:
+            ValueError: on a non-finite number, an elevation outside [-90, 90], a radius ``<= 0`` or
+                one that puts the camera inside the object (generalised winding number > 1/2).
+            RuntimeError: if the renderer was closed.
+        """
+        if self._renderer is None:
+            raise RuntimeError("this Renderer is closed; make a new one")
+        el, az, r = self._check_viewpoint(elevation, azimuth, radius)
+        pose = viewpoint_to_pose(el, az, r).numpy().astype(np.float64)
+        R, t = pose[:3, :3], pose[:3, 3]
+        c2w_cv = np.eye(4)
+        c2w_cv[:3, :3] = R.T
+        c2w_cv[:3, 3] = -R.T @ t
+        c2w_gl = c2w_cv @ np.diag([1.0, -1.0, -1.0, 1.0])
+        zfar = max(_ZFAR, 2.0 * (r + self._extent))
+        if zfar != self._zfar:
+            self._camera.zfar = self._zfar = zfar
+        self._scene.set_pose(self._camera_node, c2w_gl)
+        rgba, _ = self._renderer.render(self._scene, flags=self._flags)
+        # The mask is the multisample coverage (alpha over a transparent background), not the depth
+        # buffer: pyrender resolves depth by taking one sample, which sits off the pixel centre and
+        # would shift the mask by up to half a pixel against the colours and K.
+        mask = np.asarray(rgba[..., 3]) >= _COVERAGE
+        image = np.array(rgba[..., :3], dtype=np.uint8)
+        image[~mask] = 255
+        image[mask] = np.minimum(image[mask], MAX_OBJECT_VALUE)
+        return Render(
+            image=image,
+            mask=mask,
+            K=self.K,
+            pose=pose,
+            elevation=el,
+            azimuth=az,
+            radius=r,
+            object_name=self._name,
+        )
+
+    def silhouette_bbox(self, elevation: float, azimuth: float, radius: float = 1.8) -> tuple[int, int, int, int]:
+        """Predicted tight mask box ``(x1, y1, x2, y2)`` of a render, from projected vertices; no GL.
+
+        The projection of every vertex with the render's pose and K, rounded to the pixels whose
+        centres the silhouette covers (``ceil`` of the minimum, ``floor`` of the maximum). It agrees
+        with the rendered mask's box to about a pixel (thin parts and anti-aliasing differ), at a
+        fraction of a render's cost.
+        """
+        el, az, r = self._check_viewpoint(elevation, azimuth, radius)
+        pose = viewpoint_to_pose(el, az, r).numpy()
+        cam = self._points @ pose[:3, :3].T + pose[:3, 3]
+        z = np.maximum(cam[:, 2], 1e-9)
+        u = self._K[0, 0] * cam[:, 0] / z + self._K[0, 2]
+        v = self._K[1, 1] * cam[:, 1] / z + self._K[1, 2]
+        n = self._size - 1
+        clip = lambda x: int(min(max(x, 0), n))  # noqa: E731
+        return (clip(math.ceil(u.min())), clip(math.ceil(v.min())), clip(math.floor(u.max())), clip(math.floor(v.max())))
+
+    def render_many(self, viewpoints: Iterable[tuple[float, float, float]]) -> list[Render]:
+        """Render several viewpoints.
+
+        Args:
+            viewpoints: iterable of ``(elevation, azimuth, radius)`` (degrees, degrees, object units);
+                ``(elevation, azimuth)`` pairs use the default radius 1.8.
+
+        Returns:
+            One :class:`Render` per viewpoint, in order.
+        """
+        out = []
+        for i, vp in enumerate(viewpoints):
+            vp = tuple(vp)
+            if len(vp) not in (2, 3):
+                raise ValueError(f"viewpoint {i} must be (elevation, azimuth[, radius]), got {vp!r}")
+            out.append(self.render(*vp))
+        return out
+
+    def close(self) -> None:
+        """Release the GL context and buffers; later renders raise. Safe to call twice.
+
+        Other renderers stay usable: with EGL, pyrender's own ``OffscreenRenderer.delete`` would
+        terminate the EGL display that all contexts on the device share, so only this renderer's
+        context is destroyed here.
+        """
+        renderer, self._renderer = getattr(self, "_renderer", None), None
+        if renderer is None:
+            return
+        platform = getattr(renderer, "_platform", None)
+        if type(platform).__name__ != "EGLPlatform":
+            renderer.delete()
+            return
+        from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+
+        try:
+            platform.make_current()
+            renderer._renderer.delete()
+        finally:
+            display, context = platform._egl_display, platform._egl_context
+            if display is not None and context is not None:
+                eglMakeCurrent(display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+                eglDestroyContext(display, context)
+            platform._egl_context = None
+            platform._egl_display = None  # never eglTerminate the shared display
+            # pyrender's __del__ would call delete() again; leave it nothing to do
+            renderer._renderer = None
+            renderer._platform = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown or a lost context: nothing left to free
+            pass
+
+    def __repr__(self) -> str:
+        state = "closed" if self._renderer is None else "open"
+        return (
+            f"Renderer({self._name!r}, size={self._size}, fov={self._fov:g}, "
+            f"lighting={self._lighting!r}, {state})"
+        )
+
+
+# --------------------------------------------------------------------------------------------------
+# Saving renders
+# --------------------------------------------------------------------------------------------------
+
+
+def save_render(render: Render, path: str | os.PathLike) -> None:
+    """Save a render's RGB image as a lossless PNG with its metadata in a text chunk.
+
+    The chunk is named ``"gen2sm"`` and holds ``json.dumps(render.meta)``. Only RGB is written
+    (white background); the mask is recoverable as "pixel not pure white", since object pixels are
+    never pure white.
+
+    Args:
+        render: the :class:`Render` to save.
+        path: destination ending in ``.png``; its folder must exist.
+
+    Raises:
+        ValueError: if ``path`` does not end in ``.png``, its folder is missing or ``render`` is not a Render.
+    """
+    from PIL import Image, PngImagePlugin
+
+    if not isinstance(render, Render):
+        raise ValueError(f"render must be a Render, got {type(render).__name__}")
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"save_render writes PNG files; the path must end in .png, got {path.name!r}")
+    if not path.parent.is_dir():
+        raise ValueError(f"the folder of {path.name!r} does not exist")
+    info = PngImagePlugin.PngInfo()
+    info.add_text(META_KEY, json.dumps(render.meta))
+    image = Image.fromarray(np.ascontiguousarray(render.image, dtype=np.uint8), mode="RGB")
+    image.save(path, format="PNG", pnginfo=info)
+
+
+def read_render_meta(path: str | os.PathLike) -> dict[str, Any] | None:
+    """Read the metadata that :func:`save_render` wrote into a PNG.
+
+    Args:
+        path: a PNG file.
+
+    Returns:
+        The decoded JSON of the ``"gen2sm"`` text chunk (see :attr:`Render.meta`), or ``None`` if the
+        image has no such chunk.
+
+    Raises:
+        ValueError: if the file is missing or not a readable image, or the chunk is not valid JSON.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no such image file: {path.name!r}")
+    try:
+        with Image.open(path) as image:
+            image.load()
+            text = dict(getattr(image, "text", {}) or {})
+    except (OSError, UnidentifiedImageError) as exc:
+        raise ValueError(f"could not read image {path.name!r}: {exc}") from exc
+    if META_KEY not in text:
+        return None
+    try:
+        return json.loads(text[META_KEY])
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"the {META_KEY!r} text chunk of {path.name!r} is not valid JSON: {exc}") from exc

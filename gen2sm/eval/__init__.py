@@ -1,0 +1,1 @@
+"""Evaluation: metrics and runners (synthetic pairs with the oracle backbone for now)."""

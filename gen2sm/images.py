@@ -1,0 +1,401 @@
+"""Load an image into a :class:`View`: mask, white background, look-at warp, model-size crops.
+
+:func:`load_view` turns a file, an array, a PIL image or a synthetic render into the two square
+images the method uses (``official-code.md`` §2.5, §4, §8.3):
+
+1. the object mask (given, from an alpha channel, or "not white"), thresholded like the official
+   loader (``> 125`` for 8-bit masks); the image is composited on white outside it;
+2. the tight bounding box of the mask (max indices inclusive);
+3. the **look-at warp**: a homography :math:`K_{new} R_{rect} K^{-1}` that turns the camera to look at
+   the bbox centre (:func:`gen2sm.geometry.look_at_rotation`) into a square of side
+   ``int(max(w, h) * (1 + 2 * margin))`` with a white border;
+4. ``View.image`` — the *score input*: the warp resized to ``size`` (LANCZOS); the object fills
+   about 1/1.1 of the frame (§2.5b);
+5. ``View.generation_image`` — the *generation input* of the official code: the warp shrunk (never
+   enlarged) to fit ``220/256 * size`` and pasted in the centre of a white ``size`` square (§2.5a).
+
+The two scales differ (about 91 % and 78 % of the frame) exactly as in the official code; the
+two-side score uses the generation input for the reference by default (configurable).
+
+Images are float tensors in [0, 1], channels first, on the CPU; backbones move them explicitly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from PIL import Image, UnidentifiedImageError
+
+from gen2sm import geometry
+from gen2sm._checks import check_elevation, check_finite
+
+__all__ = ["View", "load_view", "read_image", "look_at_warp", "score_image", "generation_thumbnail", "META_KEY"]
+
+#: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose).
+META_KEY = "gen2sm"
+
+#: Official generation input: longest side 220 px on a 256 px canvas (``thumbnail([220, 220])``).
+_GENERATION_FRACTION = 220.0 / 256.0
+
+
+@dataclasses.dataclass
+class View:
+    """One image of the object, prepared for the method.
+
+    Attributes:
+        image: score input, ``(3, size, size)`` float32 in [0, 1], object on white (§2.5b).
+        generation_image: generation input, ``(3, size, size)`` float32 in [0, 1] (§2.5a).
+        mask: ``(size, size)`` bool, the warped object mask at ``image`` resolution.
+        K: ``(3, 3)`` float64 intrinsics of the *original* image.
+        rect: ``(3, 3)`` float64 look-at rotation, ``x_warp = rect @ x_orig``.
+        bbox: ``(x1, y1, x2, y2)`` tight mask box in the original image, max indices inclusive.
+        elevation: camera elevation in degrees if known (required for the reference), else ``None``.
+        meta: JSON-serialisable metadata. When the source carries its true camera pose
+            (``meta["pose"]``, a world-to-camera matrix in the object frame — synthetic renders and
+            ground-truth datasets), :func:`load_view` adds ``meta["looked_at_viewpoint"]``: the
+            viewpoint of the *looked-at* camera (``rect @ R``), which is what the method estimates
+            and what a ground-truth reference elevation should be taken from.
+        name: a label for messages and reports (the file name when loaded from a file).
+    """
+
+    image: torch.Tensor
+    generation_image: torch.Tensor
+    mask: torch.Tensor
+    K: torch.Tensor
+    rect: torch.Tensor
+    bbox: tuple[int, int, int, int]
+    elevation: float | None = None
+    meta: dict = dataclasses.field(default_factory=dict)
+    name: str = "view"
+
+    @property
+    def size(self) -> int:
+        """Side of the square model-size images in pixels."""
+        return int(self.image.shape[-1])
+
+    def with_elevation(self, elevation: float | None) -> View:
+        """A copy of this view with another known elevation (degrees, within [-90, 90])."""
+        if elevation is not None:
+            check_elevation(elevation, "elevation")
+            elevation = float(elevation)
+        return dataclasses.replace(self, elevation=elevation)
+
+    # -- (de)serialisation: plain tensors + JSON, used by ReferenceState ---------------------------
+    def state_tensors(self, prefix: str) -> dict[str, torch.Tensor]:
+        """The tensors of this view, keyed ``prefix + field``, for a safetensors file."""
+        return {
+            prefix + "image": self.image.contiguous(),
+            prefix + "generation_image": self.generation_image.contiguous(),
+            prefix + "mask": self.mask.to(torch.uint8).contiguous(),
+            prefix + "K": self.K.contiguous(),
+            prefix + "rect": self.rect.contiguous(),
+        }
+
+    def state_info(self) -> dict:
+        """The JSON-serialisable fields of this view."""
+        return {"bbox": list(self.bbox), "elevation": self.elevation, "meta": self.meta, "name": self.name}
+
+    @classmethod
+    def from_state(cls, tensors: Mapping[str, torch.Tensor], info: Mapping[str, Any], prefix: str) -> View:
+        """Inverse of :meth:`state_tensors` and :meth:`state_info`."""
+        return cls(
+            image=tensors[prefix + "image"].float(),
+            generation_image=tensors[prefix + "generation_image"].float(),
+            mask=tensors[prefix + "mask"].bool(),
+            K=tensors[prefix + "K"].double(),
+            rect=tensors[prefix + "rect"].double(),
+            bbox=tuple(int(v) for v in info["bbox"]),  # type: ignore[arg-type]
+            elevation=None if info.get("elevation") is None else float(info["elevation"]),
+            meta=dict(info.get("meta") or {}),
+            name=str(info.get("name", "view")),
+        )
+
+
+def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
+    """Read an image source into ``(rgb uint8 (H, W, 3), alpha uint8 (H, W) or None, meta, name)``.
+
+    Accepts a path, a PIL image, a numpy array ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` (uint8, or
+    float in [0, 1]), or a tensor ``(3|4, H, W)`` / ``(H, W)`` float in [0, 1]. A PNG written by
+    :func:`gen2sm.data.synthetic.save_render` also yields its metadata.
+    """
+    meta: dict = {}
+    name = "image"
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(source)
+        name = path.name
+        if not path.is_file():
+            raise ValueError(f"image file '{path}' does not exist or is not a file")
+        try:
+            with Image.open(path) as img:
+                img.load()
+                text = getattr(img, "text", {}) or {}
+                pil = img.copy()
+        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+            raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
+        if META_KEY in text:
+            try:
+                meta = json.loads(text[META_KEY])
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"'{path}' has a corrupt '{META_KEY}' metadata chunk") from exc
+        source = pil
+    if isinstance(source, Image.Image):
+        img = source
+        if img.mode in ("RGBA", "LA") or (img.mode == "P" and "transparency" in img.info):
+            rgba = np.asarray(img.convert("RGBA"))
+            return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3]), meta, name
+        return np.ascontiguousarray(np.asarray(img.convert("RGB"))), None, meta, name
+    if isinstance(source, torch.Tensor):
+        t = source.detach().cpu()
+        if t.ndim == 3 and t.shape[0] in (1, 3, 4):
+            t = t.permute(1, 2, 0)
+        source = t.numpy()
+    if isinstance(source, np.ndarray):
+        arr = source
+        if arr.ndim == 3 and arr.shape[-1] == 1:
+            arr = arr[..., 0]
+        if arr.ndim == 2:
+            arr = np.repeat(arr[..., None], 3, axis=-1)
+        if arr.ndim != 3 or arr.shape[-1] not in (3, 4):
+            raise ValueError(f"image array must have shape (H, W), (H, W, 3) or (H, W, 4), got {arr.shape}")
+        if arr.shape[0] < 2 or arr.shape[1] < 2:
+            raise ValueError(f"image is too small: {arr.shape[1]}x{arr.shape[0]} pixels")
+        if arr.dtype == np.uint8:
+            u8 = arr
+        elif arr.dtype == np.uint16:  # 16-bit images: scale to 8 bits
+            u8 = np.clip(np.rint(arr.astype(np.float64) * (255.0 / 65535.0)), 0, 255).astype(np.uint8)
+        elif arr.dtype.kind in "fc" or arr.dtype.kind in "iub":
+            f = arr.astype(np.float64)
+            check_finite(f, "image")
+            if arr.dtype.kind == "f" and (f.min() < -1e-6 or f.max() > 1.0 + 1e-6):
+                raise ValueError(
+                    f"float image values must lie in [0, 1], got [{f.min():.3g}, {f.max():.3g}]; "
+                    "pass uint8 for 0..255 images"
+                )
+            scale = 255.0 if arr.dtype.kind == "f" else 1.0
+            u8 = np.clip(np.rint(f * scale), 0, 255).astype(np.uint8)
+        else:
+            raise ValueError(f"unsupported image dtype {arr.dtype}")
+        alpha = np.ascontiguousarray(u8[..., 3]) if u8.shape[-1] == 4 else None
+        return np.ascontiguousarray(u8[..., :3]), alpha, meta, name
+    raise ValueError(
+        f"cannot load an image from {type(source).__name__}; pass a file path, a numpy array, "
+        "a torch tensor or a PIL image"
+    )
+
+
+def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
+    if isinstance(mask, (str, os.PathLike)):
+        path = Path(mask)
+        if not path.is_file():
+            raise ValueError(f"mask file '{path}' does not exist or is not a file")
+        try:
+            with Image.open(path) as img:
+                arr = np.asarray(img.convert("L"))
+        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+            raise ValueError(f"cannot read mask '{path}' as an image ({exc})") from exc
+    elif isinstance(mask, Image.Image):
+        arr = np.asarray(mask.convert("L"))
+    elif isinstance(mask, torch.Tensor):
+        arr = mask.detach().cpu().numpy()
+    else:
+        arr = np.asarray(mask)
+    if arr.ndim == 3 and arr.shape[-1] in (1, 3, 4):
+        arr = arr[..., 0]
+    if arr.ndim != 2:
+        raise ValueError(f"mask must be a 2-D (H, W) array, got shape {arr.shape}")
+    if arr.shape != shape:
+        raise ValueError(
+            f"mask is {arr.shape[1]}x{arr.shape[0]} (WxH) but the image is {shape[1]}x{shape[0]}; "
+            "pass a mask of the image's size"
+        )
+    if arr.dtype == bool:
+        return arr
+    if arr.dtype.kind == "f":
+        check_finite(arr, "mask")
+        return arr > 0.5
+    if arr.size and int(arr.max()) <= 1:  # a 0/1 integer mask
+        return arr > 0
+    return arr > 125
+
+
+def generation_thumbnail(warp: np.ndarray, size: int) -> np.ndarray:
+    """Official generation input: shrink (never enlarge) to fit ``220/256 * size`` and centre on white.
+
+    Args:
+        warp: ``(S, S, 3)`` uint8 look-at warp.
+        size: canvas side in pixels.
+
+    Returns:
+        ``(size, size, 3)`` uint8.
+    """
+    img = Image.fromarray(warp)
+    side = max(1, int(round(_GENERATION_FRACTION * size)))
+    img.thumbnail((side, side), Image.Resampling.LANCZOS)
+    canvas = Image.new("RGB", (size, size), (255, 255, 255))
+    canvas.paste(img, ((size - img.width) // 2, (size - img.height) // 2))
+    return np.asarray(canvas)
+
+
+def _default_K(width: int, height: int) -> np.ndarray:
+    f = float(np.hypot(width, height))
+    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
+
+
+def look_at_warp(
+    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False
+) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int]]:
+    """Composite on white and warp the camera to look at the mask's bbox centre (§4).
+
+    Args:
+        rgb: ``(H, W, 3)`` uint8.
+        mask: ``(H, W)`` bool, not empty.
+        K: ``(3, 3)`` float64 intrinsics.
+        margin: bbox margin on each side.
+        exact: exact look-at rotation instead of the official approximation.
+
+    Returns:
+        ``(warp (S, S, 3) uint8, warp_mask (S, S) uint8, rect (3, 3) float64, bbox)`` with
+        ``S = int(max(w, h) * (1 + 2 margin))``.
+    """
+    composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
+    ys, xs = np.nonzero(mask)
+    bbox = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+    rect = geometry.look_at_rotation(bbox, K, exact=exact)
+    s_obj = max(bbox[2] - bbox[0], bbox[3] - bbox[1]) * (1.0 + 2.0 * margin)
+    side = max(int(s_obj), 2)
+    s_obj = max(s_obj, 1e-6)
+    centre = np.array([(bbox[0] + bbox[2]) / 2.0 - K[0, 2], (bbox[1] + bbox[3]) / 2.0 - K[1, 2]])
+    f_raw = 0.5 * (K[0, 0] + K[1, 1])
+    f_new = float(np.sqrt(centre @ centre + f_raw * f_raw)) * (side / s_obj)
+    K_new = np.array([[f_new, 0.0, side / 2.0], [0.0, f_new, side / 2.0], [0.0, 0.0, 1.0]])
+    H = K_new @ rect.numpy() @ np.linalg.inv(K)
+    warp = cv2.warpPerspective(
+        composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255)
+    )
+    warp_mask = cv2.warpPerspective(
+        mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
+    return warp, warp_mask, rect, bbox
+
+
+def _to_tensor(a: np.ndarray) -> torch.Tensor:
+    """``(H, W, 3)`` uint8 → ``(3, H, W)`` float32 in [0, 1] (numpy: much faster than torch here)."""
+    return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1), dtype=np.float32) * np.float32(1.0 / 255.0))
+
+
+def score_image(warp: np.ndarray, size: int) -> torch.Tensor:
+    """Official score input: the look-at warp resized to ``size`` (LANCZOS), ``(3, size, size)`` in [0, 1]."""
+    return _to_tensor(np.asarray(Image.fromarray(warp).resize((size, size), Image.Resampling.LANCZOS)))
+
+
+def _looked_at_viewpoint(pose: Any, rect: torch.Tensor) -> dict[str, float]:
+    P = torch.as_tensor(np.asarray(pose, dtype=np.float64))
+    if P.ndim != 2 or P.shape[0] < 3 or P.shape[1] < 3:
+        raise ValueError(f"meta['pose'] must be a 3x4 or 4x4 world-to-camera matrix, got shape {tuple(P.shape)}")
+    elevation, azimuth = geometry.rotation_to_viewpoint(rect @ P[:3, :3])
+    return {"elevation": float(elevation), "azimuth": float(azimuth)}
+
+
+def load_view(
+    source: Any,
+    mask: Any = None,
+    K: Any = None,
+    elevation: float | None = None,
+    *,
+    size: int = 256,
+    margin: float = 0.05,
+    exact_look_at: bool = False,
+    white_threshold: int = 250,
+    meta: Mapping[str, Any] | None = None,
+    name: str | None = None,
+) -> View:
+    """Load an image of the object as a :class:`View` (mask, white background, look-at warp).
+
+    Args:
+        source: image file path, numpy array ``(H, W[, 3|4])`` (uint8 or float in [0, 1]), tensor
+            ``(3|4, H, W)`` in [0, 1], PIL image, or a synthetic render (an object with ``image``,
+            ``mask``, ``K`` and ``meta`` attributes, such as :class:`gen2sm.data.synthetic.Render`).
+        mask: object mask — file path or array ``(H, W)``: bool, 0/1 integers, 8-bit thresholded at
+            125, or float thresholded at 0.5. Default: the alpha channel if there is one, else the pixels that
+            are not white (some channel ``<= white_threshold``).
+        K: ``(3, 3)`` intrinsics in pixels. Default: the render's K or a PNG's metadata K if present,
+            else ``f = sqrt(w^2 + h^2)`` with the principal point at the image centre.
+        elevation: camera elevation in degrees, if known; within [-90, 90].
+        size: side of the model-size square images (256 for the Zero123 family).
+        margin: look-at margin on each side of the bbox (official 0.05).
+        exact_look_at: use the exact look-at rotation instead of the official approximation.
+        white_threshold: see ``mask``.
+        meta: extra metadata merged into ``View.meta``.
+        name: label of the view (default: the file name).
+
+    Returns:
+        The :class:`View`.
+
+    Raises:
+        ValueError: unreadable or non-image file, NaN/inf values, a mask of the wrong size, an empty
+            mask (no object found), a bad K, or an elevation outside [-90, 90].
+    """
+    render_meta: dict = {}
+    if all(hasattr(source, a) for a in ("image", "mask", "K", "meta")) and not isinstance(source, torch.Tensor):
+        render = source
+        if mask is None:
+            mask = render.mask
+        if K is None:
+            K = render.K
+        render_meta = dict(render.meta)
+        source = render.image
+    rgb, alpha, file_meta, default_name = read_image(source)
+    meta_all = {**file_meta, **render_meta, **(dict(meta) if meta else {})}
+    h, w = rgb.shape[:2]
+    if mask is not None:
+        m = _read_mask(mask, (h, w))
+    elif alpha is not None:
+        m = alpha > 125
+    else:
+        m = (rgb <= white_threshold).any(axis=-1)
+    if not m.any():
+        raise ValueError(
+            f"no object found in {name or default_name}: the mask is empty; pass mask=, or an image whose "
+            "background is white or transparent"
+        )
+    if elevation is not None:
+        check_elevation(elevation, "elevation")
+        elevation = float(elevation)
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 8:
+        raise ValueError(f"size must be an integer >= 8, got {size!r}")
+    if not (0.0 <= margin < 1.0):
+        raise ValueError(f"margin must be in [0, 1), got {margin}")
+
+    if K is None and "K" in meta_all:
+        K = meta_all["K"]
+    Km = _default_K(w, h) if K is None else np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K, dtype=np.float64)
+    if Km.shape != (3, 3):
+        raise ValueError(f"K must have shape (3, 3), got {Km.shape}")
+    check_finite(Km, "K")
+    if Km[0, 0] <= 0 or Km[1, 1] <= 0:
+        raise ValueError(f"K must have positive focal lengths, got fx={Km[0, 0]}, fy={Km[1, 1]}")
+
+    warp, warp_mask, rect, bbox = look_at_warp(rgb, m, Km, margin=margin, exact=exact_look_at)
+    if "pose" in meta_all:
+        meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect)
+    out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+    return View(
+        image=score_image(warp, size),
+        generation_image=_to_tensor(generation_thumbnail(warp, size)),
+        mask=torch.from_numpy(out_mask),
+        K=torch.from_numpy(Km.copy()),
+        rect=rect,
+        bbox=bbox,
+        elevation=elevation,
+        meta=meta_all,
+        name=name or default_name,
+    )

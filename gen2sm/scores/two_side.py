@@ -1,0 +1,240 @@
+r"""The two-side score of Gen2SM (paper Eq. 5; ``official-code.md`` §2.6, §3.3, §5.3, §6).
+
+Reference side (once per reference, :meth:`TwoSideScore.prepare_reference`): generate the
+reference at the ``N`` Fibonacci-hemisphere intermediate viewpoints :math:`(\theta_i, \phi_i)`
+(absolute elevation, azimuth relative to the reference) with deltas
+:math:`(\theta_i - \theta_r, \phi_i, 0)`, then encode each generated view both as a condition and
+as a target latent (one seeded posterior sample).
+
+Candidate side (:class:`TwoSideObjective`): for a candidate query viewpoint
+:math:`(\theta_q, \phi_q)` and intermediate view ``i``
+
+* **query → view** (the paper's direction): noise the latent of :math:`I_{r\to i}` and predict the
+  noise conditioned on the **query** with delta :math:`(\theta_i-\theta_q, \phi_i-\phi_q, -\Delta r)`:
+  :math:`L^{1}_i`;
+* **view → query** (added by the official code): noise the query latent and predict conditioned on
+  :math:`I_{r\to i}` with delta :math:`(\theta_q-\theta_i, \phi_q-\phi_i, +\Delta r)`: :math:`L^{2}_i`;
+
+each the mean squared residual over the latent, averaged over the ``M`` fixed (noise, timestep)
+samples. The loss is :math:`\sum_i (L^1_i + L^2_i)` (``directions="both"``, the official default) or
+:math:`\sum_i L^1_i` (``"query_to_view"``, the paper). The official search reports the mean over
+``i`` instead of the sum: the same argmin; the sum is what its refinement's learning rate of 1400
+is tuned for, so one definition serves both stages.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from gen2sm import geometry
+from gen2sm._checks import check_elevation
+from gen2sm.backbones.base import Condition, NovelViewBackbone
+from gen2sm.images import View
+from gen2sm.scores.base import DenoiserObjective, DenoisingScore, ReferenceState, RowBlock, _class_path
+
+__all__ = ["TwoSideScore", "TwoSideObjective", "DIRECTIONS"]
+
+DIRECTIONS = ("both", "query_to_view", "view_to_query")
+
+
+def _check_direction(value: str, name: str) -> str:
+    if value not in DIRECTIONS:
+        raise ValueError(f"{name} must be one of {DIRECTIONS}, got {value!r}")
+    return value
+
+
+class TwoSideScore(DenoisingScore):
+    """Gen2SM's two-side generate-and-match score.
+
+    Args:
+        n_views: N, the number of intermediate views (paper 64).
+        directions: ``"both"`` (official, search), ``"query_to_view"`` (paper) or ``"view_to_query"``.
+        directions_refine: the same for refine stages (official: ``"both"``).
+        generation: keyword arguments of ``backbone.generate`` for the intermediate views
+            (official: ``steps=50, guidance=3.0, eta=1.0``; ``batch_size`` is the generation batch).
+        encode_batch: images per encoder call when encoding the intermediate views.
+        **kwargs: see :class:`~gen2sm.scores.base.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
+    """
+
+    def __init__(
+        self,
+        n_views: int = 64,
+        directions: str = "both",
+        directions_refine: str = "both",
+        generation: dict | None = None,
+        encode_batch: int = 16,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if isinstance(n_views, bool) or not isinstance(n_views, int) or n_views < 1:
+            raise ValueError(f"n_views must be a positive integer, got {n_views!r}")
+        self.n_views = n_views
+        self.directions = _check_direction(directions, "directions")
+        self.directions_refine = _check_direction(directions_refine, "directions_refine")
+        self.generation = {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32, **dict(generation or {})}
+        self.encode_batch = int(encode_batch)
+
+    def config(self) -> dict:
+        return {
+            **super().config(),
+            "n_views": self.n_views,
+            "directions": self.directions,
+            "directions_refine": self.directions_refine,
+            "generation": dict(self.generation),
+        }
+
+    # -- reference side ----------------------------------------------------------------------------
+    def prepare_reference(
+        self, backbone: NovelViewBackbone, view: View, elevation: float, progress: bool = False
+    ) -> ReferenceState:
+        """Generate and encode the ``n_views`` intermediate views of the reference.
+
+        Args:
+            backbone: the novel-view model.
+            view: the reference view.
+            elevation: reference elevation in degrees.
+            progress: show a progress bar over the generation.
+
+        Returns:
+            A :class:`ReferenceState` with tensors ``views.image`` (uint8 ``(N, 3, S, S)``),
+            ``views.x0`` (float32 target latents) and ``views.cond.*`` (condition tensors), and the
+            intermediate viewpoints in ``info["views"]``.
+        """
+        self.check_backbone(backbone)
+        check_elevation(elevation, "reference elevation")
+        elevation = float(elevation)
+        v_el, v_az = geometry.fibonacci_viewpoints(self.n_views)
+        ref_cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
+        n = self.n_views
+        d_el = torch.deg2rad(v_el - elevation)
+        d_az = torch.deg2rad(v_az)
+        gen_kwargs = dict(self.generation)
+        with torch.no_grad():
+            out = backbone.generate(
+                ref_cond.select(torch.zeros(n, dtype=torch.int64)),
+                d_el.float().to(backbone.device),
+                d_az.float().to(backbone.device),
+                torch.zeros(n, device=backbone.device),
+                cond_elevation=torch.full((n,), float(torch.deg2rad(torch.tensor(elevation))), device=backbone.device),
+                generator=self.generator(0),
+                progress=progress,
+                **gen_kwargs,
+            )
+            # Views are stored as 8-bit images, as the official code re-reads them from PNG files.
+            images_u8 = (out.images.float().clamp(0, 1) * 255).round().to(torch.uint8).cpu()
+            images = images_u8.float() / 255.0
+            cond = self.encode_chunked(backbone, images.to(backbone.device), out.meta, self.encode_batch)
+            x0 = self.encode_target_chunked(
+                backbone, images.to(backbone.device), out.meta, self.encode_batch, self.generator(1)
+            )
+        tensors = {"views.image": images_u8, "views.x0": x0.float().cpu()}
+        tensors.update(cond.state_tensors("views.cond."))
+        info = {
+            "views": {"elevation": v_el.tolist(), "azimuth": v_az.tolist(), "meta": out.meta},
+            "config": self.config(),
+        }
+        return ReferenceState(
+            reference=view.with_elevation(elevation),
+            elevation=elevation,
+            score=_class_path(self),
+            backbone=backbone.identity(),
+            tensors=tensors,
+            info=info,
+        )
+
+    # -- query side --------------------------------------------------------------------------------
+    def objective(
+        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
+    ) -> TwoSideObjective:
+        """The two-side objective of ``query`` against the prepared reference ``state``."""
+        self.check_backbone(backbone)
+        state.check(backbone, self)
+        if state.info["config"]["n_views"] != self.n_views:
+            raise ValueError(
+                f"the reference state has {state.info['config']['n_views']} intermediate views but the score "
+                f"is configured for {self.n_views}; prepare the reference again"
+            )
+        device = backbone.device
+        with torch.no_grad():
+            q_img = query.image[None].to(device)
+            q_cond = backbone.encode(q_img, [query.meta])
+            q_x0 = backbone.encode_target(q_img, self.generator(2), [query.meta]).float()
+        views = _ViewSet(
+            elevation=torch.tensor(state.info["views"]["elevation"], dtype=torch.float64),
+            azimuth=torch.tensor(state.info["views"]["azimuth"], dtype=torch.float64),
+            x0=state.tensors["views.x0"].to(device).float(),
+            cond=Condition.from_state(state.tensors, "views.cond.").to(device),
+        )
+        return TwoSideObjective(self, backbone, views, q_cond, q_x0, purpose)
+
+
+class _ViewSet:
+    """The intermediate views of a reference state, on the backbone's device."""
+
+    def __init__(self, elevation: torch.Tensor, azimuth: torch.Tensor, x0: torch.Tensor, cond: Condition) -> None:
+        self.elevation, self.azimuth, self.x0, self.cond = elevation, azimuth, x0, cond
+
+
+class TwoSideObjective(DenoiserObjective):
+    """Two-side loss of candidate query viewpoints; terms are the intermediate views.
+
+    Built by :meth:`TwoSideScore.objective`; ``stage("refine")`` returns a sibling that shares the
+    encodings but uses the refine sample count, a fresh fixed noise draw and ``directions_refine``.
+    """
+
+    def __init__(
+        self,
+        score: TwoSideScore,
+        backbone: NovelViewBackbone,
+        views: _ViewSet,
+        query_cond: Condition,
+        query_x0: torch.Tensor,
+        purpose: str,
+    ) -> None:
+        noise, timesteps = score.samples(backbone, purpose)
+        super().__init__(backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0])
+        self.score, self.views, self.query_cond, self.query_x0 = score, views, query_cond, query_x0
+        self.directions = score.directions if purpose == "search" else score.directions_refine
+        self._join_stages(purpose)
+
+    def _new_stage(self, purpose: str) -> TwoSideObjective:
+        return TwoSideObjective(self.score, self.backbone, self.views, self.query_cond, self.query_x0, purpose)
+
+    def blocks(
+        self, elevation: torch.Tensor, azimuth: torch.Tensor, d_radius: torch.Tensor, terms: torch.Tensor
+    ) -> list[RowBlock]:
+        K, T, M = elevation.numel(), terms.numel(), self.n_samples
+        kk, ii, jj = (
+            g.reshape(-1)
+            for g in torch.meshgrid(torch.arange(K), terms, torch.arange(M), indexing="ij")
+        )
+        v_el, v_az = self.views.elevation, self.views.azimuth
+        rad = torch.deg2rad
+
+        def query_to_view(rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            k, i = kk[rows], ii[rows]
+            return (
+                rad(v_el[i] - elevation[k]),
+                rad(v_az[i] - azimuth[k]),
+                -d_radius[k],
+                rad(elevation[k]),
+            )
+
+        def view_to_query(rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
+            k, i = kk[rows], ii[rows]
+            return (
+                rad(elevation[k] - v_el[i]),
+                rad(azimuth[k] - v_az[i]),
+                d_radius[k],
+                rad(v_el[i]),
+            )
+
+        zeros = torch.zeros_like(kk)
+        out: list[RowBlock] = []
+        if self.directions in ("both", "query_to_view"):
+            out.append(RowBlock(kk, self.views.x0, ii, self.query_cond, zeros, jj, query_to_view, 1.0 / M))
+        if self.directions in ("both", "view_to_query"):
+            out.append(RowBlock(kk, self.query_x0, zeros, self.views.cond, ii, jj, view_to_query, 1.0 / M))
+        return out

@@ -1,0 +1,174 @@
+"""Coarse-to-fine grid search over (elevation, azimuth) (``official-code.md`` §5.2; paper §3.3).
+
+Official schedule (``schedule="official"``):
+
+1. **coarse elevation**: for each ``e`` in ``init + {-30, 0, +30}`` inside the open interval
+   ``(-5, 88)``, every azimuth ``{0, 45, ..., 315}``; keep the elevation ``θ*`` whose best loss is
+   lowest. The official code always has an initial elevation (from E2VG); when the initial
+   elevation is unknown (``init.elevation is None``) the coarse round scans
+   ``uninformed_elevations`` (default ``{0, 20, 40, 60}``) instead;
+2. **azimuth rounds** at ``θ*``: best azimuth so far ``± {15, 30}``, then ``± {5, 10}`` (the best is
+   always taken over everything evaluated at ``θ*``; ties go to the first evaluated);
+3. **final elevation**: ``θ* ± 15`` where the result stays in ``(-3, 88)`` (official: ``θ* > 12`` and
+   ``θ* < 73``), at the best azimuth; keep the best of ``θ*`` and these.
+
+The paper's variant (``schedule="paper"``) uses ``± {10, 20}`` in the final elevation round. Every
+round's new candidates are evaluated in **one** objective call; repeated candidates are read from a
+cache. Every field can also be set directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchStrategy, rows_of
+
+__all__ = ["GridSearch", "SCHEDULES"]
+
+SCHEDULES: dict[str, dict[str, Any]] = {
+    "official": {
+        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
+        "coarse_elevation_bounds": (-5.0, 88.0),
+        "azimuth_step": 45.0,
+        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
+        "final_elevation_offsets": (-15.0, 15.0),
+        "final_elevation_bounds": (-3.0, 88.0),
+        "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
+    },
+    "paper": {
+        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
+        "coarse_elevation_bounds": (-5.0, 88.0),
+        "azimuth_step": 45.0,
+        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
+        "final_elevation_offsets": (-20.0, -10.0, 10.0, 20.0),
+        "final_elevation_bounds": (-3.0, 88.0),
+        "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
+    },
+}
+
+
+def _key(elevation: float, azimuth: float) -> tuple[float, float]:
+    return (round(float(elevation), 6), round(float(azimuth) % 360.0, 6) % 360.0)
+
+
+class GridSearch(SearchStrategy):
+    """The coarse-to-fine grid of the official code or the paper (see the module docstring).
+
+    Args:
+        schedule: ``"official"`` or ``"paper"``; the defaults of the fields below.
+        coarse_elevation_offsets: offsets from the initial elevation for the coarse round.
+        coarse_elevation_bounds: open interval the coarse elevations must lie in.
+        azimuth_step: spacing of the coarse azimuths.
+        azimuth_rounds: offsets around the best azimuth, one sequence per round.
+        final_elevation_offsets: offsets around the chosen elevation in the last round.
+        final_elevation_bounds: open interval the final elevations must lie in.
+        uninformed_elevations: coarse elevations when the initial elevation is unknown.
+        refine_all_elevations: run the azimuth rounds at every coarse elevation and choose the
+            elevation afterwards (more robust when the loss valley runs diagonally; costs
+            ``len(azimuth_rounds) * 4`` candidates per extra elevation). Official: ``False``.
+    """
+
+    purpose = "search"
+
+    def __init__(
+        self,
+        schedule: str = "official",
+        coarse_elevation_offsets: Sequence[float] | None = None,
+        coarse_elevation_bounds: Sequence[float] | None = None,
+        azimuth_step: float | None = None,
+        azimuth_rounds: Sequence[Sequence[float]] | None = None,
+        final_elevation_offsets: Sequence[float] | None = None,
+        final_elevation_bounds: Sequence[float] | None = None,
+        uninformed_elevations: Sequence[float] | None = None,
+        refine_all_elevations: bool = False,
+    ) -> None:
+        if schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {sorted(SCHEDULES)}, got {schedule!r}")
+        d = SCHEDULES[schedule]
+        self.schedule = schedule
+        self.coarse_elevation_offsets = tuple(float(v) for v in (coarse_elevation_offsets or d["coarse_elevation_offsets"]))
+        self.coarse_elevation_bounds = tuple(float(v) for v in (coarse_elevation_bounds or d["coarse_elevation_bounds"]))
+        self.azimuth_step = float(azimuth_step if azimuth_step is not None else d["azimuth_step"])
+        rounds = azimuth_rounds if azimuth_rounds is not None else d["azimuth_rounds"]
+        self.azimuth_rounds = tuple(tuple(float(v) for v in r) for r in rounds)
+        self.final_elevation_offsets = tuple(
+            float(v) for v in (final_elevation_offsets if final_elevation_offsets is not None else d["final_elevation_offsets"])
+        )
+        self.final_elevation_bounds = tuple(float(v) for v in (final_elevation_bounds or d["final_elevation_bounds"]))
+        self.uninformed_elevations = tuple(float(v) for v in (uninformed_elevations or d["uninformed_elevations"]))
+        self.refine_all_elevations = bool(refine_all_elevations)
+        if not 0.0 < self.azimuth_step <= 360.0:
+            raise ValueError(f"azimuth_step must be in (0, 360], got {self.azimuth_step}")
+        if not self.coarse_elevation_offsets:
+            raise ValueError("coarse_elevation_offsets is empty")
+
+    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+        objective = self.stage_of(objective, self.purpose)
+        rows0 = rows_of(objective)
+        cache: dict[tuple[float, float], float] = {}
+        trace: list[Evaluation] = []
+
+        def evaluate(points: list[tuple[float, float]], stage: str) -> None:
+            new = []
+            for el, az in points:
+                k = _key(el, az)
+                if k not in cache and k not in {_key(*p) for p in new}:
+                    new.append((k[0], k[1]))
+            if not new:
+                return
+            el = torch.tensor([p[0] for p in new], dtype=torch.float64)
+            az = torch.tensor([p[1] for p in new], dtype=torch.float64)
+            with torch.no_grad():
+                loss = objective(el, az)
+            for (e, a), v in zip(new, torch.as_tensor(loss).reshape(-1).tolist()):
+                cache[(e, a)] = float(v)
+                trace.append(Evaluation(stage, e, a, float(v)))
+
+        def best_at(elevation: float) -> tuple[float, float]:
+            e = round(float(elevation), 6)
+            items = [(a, v) for (ee, a), v in cache.items() if ee == e]  # insertion order: ties → first
+            a, v = min(items, key=lambda item: item[1])
+            return a, v
+
+        lo_b, hi_b = bounds.elevation
+        lo, hi = self.coarse_elevation_bounds
+        lo, hi = max(lo, lo_b - 1e-9), min(hi, hi_b + 1e-9)
+        if init.elevation is None:
+            elevations = [e for e in self.uninformed_elevations if lo_b <= e <= hi_b]
+        else:
+            elevations = [init.elevation + o for o in self.coarse_elevation_offsets if lo < init.elevation + o < hi]
+        if not elevations:  # the initial elevation is outside the search interval: start at its edge
+            start = 0.5 * (lo + hi) if init.elevation is None else init.elevation
+            elevations = [min(max(start, lo + 1e-6), hi - 1e-6)]
+        n_az = max(1, int(round(360.0 / self.azimuth_step)))
+        azimuths = [i * self.azimuth_step for i in range(n_az)]
+
+        n_rounds = 1 + len(self.azimuth_rounds) + (1 if self.final_elevation_offsets else 0)
+        bar = tqdm(total=n_rounds, desc="grid search", disable=not progress, leave=False)
+        evaluate([(e, a) for e in elevations for a in azimuths], "grid:coarse")
+        bar.update()
+        elevations = [round(float(e), 6) for e in elevations]
+        # Official: refine the azimuth at the best coarse elevation only; "all": at every coarse
+        # elevation (each round batched over the elevations), then choose the elevation.
+        refined = elevations if self.refine_all_elevations else [min(elevations, key=lambda e: best_at(e)[1])]
+        for r, offsets in enumerate(self.azimuth_rounds):
+            evaluate([(e, best_at(e)[0] + o) for e in refined for o in offsets], f"grid:azimuth{r + 1}")
+            bar.update()
+        best_e = min(refined, key=lambda e: best_at(e)[1])
+        best_a, _ = best_at(best_e)
+        final = [(best_e, cache[_key(best_e, best_a)])]
+        if self.final_elevation_offsets:
+            flo, fhi = self.final_elevation_bounds
+            extra = [best_e + o for o in self.final_elevation_offsets if flo < best_e + o < fhi and lo_b <= best_e + o <= hi_b]
+            evaluate([(e, best_a) for e in extra], "grid:elevation")
+            final += [(round(e, 6), cache[_key(e, best_a)]) for e in extra]
+            bar.update()
+        bar.close()
+        el, loss = min(final, key=lambda item: item[1])
+        return SearchResult(
+            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=rows_of(objective) - rows0
+        )

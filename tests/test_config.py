@@ -1,0 +1,109 @@
+"""Config composer: presets, groups, overrides, plugins by _target_, clear errors."""
+
+import os
+import sys
+
+import pytest
+from _toy import ToyBackbone, toy_view
+
+from gen2sm import Gen2SM
+from gen2sm.config import CONFIG_DIR, available, compose, instantiate_node
+from gen2sm.scores import OneSideScore, Score, TwoSideScore
+from gen2sm.search import Chain, CMASearch, GridSearch, SearchStrategy, SGDRefine
+
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "examples", "plugins")
+
+
+def test_shipped_configs_exist():
+    assert {"paper", "light"} <= set(available("preset"))
+    assert {"two_side", "two_side_paper", "one_side"} <= set(available("score"))
+    assert {"grid_sgd", "grid_paper_sgd", "cma_sgd", "grid_cma_sgd", "grid"} <= set(available("search"))
+    assert "oracle" in available("backbone")
+    assert (CONFIG_DIR / "gen2sm.yaml").is_file()
+
+
+def test_paper_preset_is_the_official_default():
+    cfg = compose("paper", ["backbone.mesh=duck"])
+    score = instantiate_node(cfg, "score", Score)
+    search = instantiate_node(cfg, "search", SearchStrategy)
+    assert isinstance(score, TwoSideScore)
+    assert (score.n_views, score.n_samples, score.n_samples_refine) == (64, 2, 2)
+    assert score.directions == score.directions_refine == "both"
+    assert score.timestep_range == (0.4, 0.43) and score.reference_input == "generation"
+    assert score.generation == {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32}
+    grid, sgd = search.strategies
+    assert isinstance(search, Chain) and isinstance(grid, GridSearch) and isinstance(sgd, SGDRefine)
+    assert grid.schedule == "official" and grid.final_elevation_offsets == (-15.0, 15.0)
+    assert (sgd.iterations, sgd.lr, sgd.lr_radius, sgd.decay, sgd.decay_interval, sgd.interval) == (4, 1400.0, 1.0, 0.5, 2, 2)
+
+
+def test_light_preset_and_overrides_reach_the_objects():
+    cfg = compose("light", ["score.n_samples=3", "n_views=16", "search=cma_sgd", "refine_lr=10"])
+    score = instantiate_node(cfg, "score", Score)
+    search = instantiate_node(cfg, "search", SearchStrategy)
+    assert (score.n_views, score.n_samples, score.n_samples_refine) == (16, 3, 1)
+    assert isinstance(search.strategies[0], CMASearch) and search.strategies[1].lr == 10.0
+    assert search.strategies[1].iterations == 3
+
+
+def test_score_groups_set_their_learning_rate():
+    assert instantiate_node(compose("paper", ["score=one_side"]), "search", SearchStrategy).strategies[1].lr == 89600.0
+    s = instantiate_node(compose("paper", ["score=two_side_paper"]), "score", Score)
+    assert s.directions == "query_to_view" and s.directions_refine == "both"
+    assert isinstance(instantiate_node(compose("paper", ["score=one_side"]), "score", Score), OneSideScore)
+
+
+def test_a_user_yaml_file_composes_with_the_shipped_groups(tmp_path):
+    p = tmp_path / "mine.yaml"
+    p.write_text(
+        "defaults:\n  - /gen2sm\n  - _self_\nn_views: 12\nscore:\n  n_samples: 5\n"
+    )
+    cfg = compose(p)
+    score = instantiate_node(cfg, "score", Score)
+    assert (score.n_views, score.n_samples) == (12, 5)
+
+
+def test_errors_name_the_problem():
+    with pytest.raises(ValueError, match="unknown config name 'fancy'.*paper"):
+        compose("fancy")
+    with pytest.raises(ValueError, match="unknown config key.*score.nope"):
+        compose("paper", ["score.nope=1"])
+    with pytest.raises(ValueError, match="unknown config option.*backbone/nope"):
+        compose("paper", ["backbone=nope"])
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        compose("paper", ["n_views"])
+    with pytest.raises(ValueError, match="does not exist"):
+        compose("missing.yaml")
+    with pytest.raises(ValueError, match="backbone.mesh"):
+        Gen2SM.from_config("light")  # the oracle needs a mesh
+    cfg = compose("paper", ["score._target_=collections.OrderedDict"])
+    with pytest.raises(ValueError, match="does not implement"):
+        instantiate_node(cfg, "score", Score)
+    cfg = compose("paper", ["score._target_=no_such_module.Score"])
+    with pytest.raises(ValueError, match="cannot build 'score'"):
+        instantiate_node(cfg, "score", Score)
+    cfg = compose("paper", ["score.n_views=0"])
+    with pytest.raises(ValueError, match="n_views"):
+        instantiate_node(cfg, "score", Score)
+
+
+def test_a_third_party_plugin_is_loaded_by_an_override(monkeypatch):
+    monkeypatch.syspath_prepend(EXAMPLES)
+    cfg = compose("light", ["score._target_=huber_score.HuberTwoSideScore", "+score.delta=0.5", "n_views=4"])
+    score = instantiate_node(cfg, "score", Score)
+    from huber_score import HuberTwoSideScore
+
+    assert isinstance(score, HuberTwoSideScore) and score.delta == 0.5 and score.n_views == 4
+    # it runs end to end, and its loss differs from the plain score's
+    bb = ToyBackbone()
+    ref, query = toy_view(30.0, 0.0), toy_view(40.0, 90.0)
+    plain = TwoSideScore(n_views=4, n_samples=1)
+    st_h, st_p = score.prepare_reference(bb, ref, 30.0), plain.prepare_reference(bb, ref, 30.0)
+    import torch
+
+    el, az = torch.tensor([10.0]), torch.tensor([300.0])
+    assert not torch.allclose(score.objective(bb, st_h, query)(el, az), plain.objective(bb, st_p, query)(el, az))
+    est = Gen2SM(bb, score, instantiate_node(cfg, "search", SearchStrategy), progress=False)
+    pose = est.estimate(st_h, query)
+    assert abs(pose.elevation - 40.0) < 3 and abs(pose.azimuth - 90.0) < 3
+    sys.modules.pop("huber_score", None)
