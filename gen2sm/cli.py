@@ -4,6 +4,7 @@
 
     gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json]
     gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...]
+    gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
 
 ``REF`` of ``estimate`` is a reference image or a folder written by ``prepare`` (its intermediate
 views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
@@ -70,6 +71,20 @@ def build_parser() -> argparse.ArgumentParser:
     prep.add_argument("ref", metavar="REF", help="reference image")
     prep.add_argument("out_dir", metavar="OUT_DIR", help="folder to write (state.safetensors, state.json, a contact sheet)")
     _add_common(prep)
+
+    conv = sub.add_parser(
+        "convert",
+        help="convert an original Zero123 checkpoint (.ckpt) to a diffusers-format folder",
+        description="Convert an original LDM Zero123 checkpoint (105000.ckpt, zero123-xl.ckpt, stable_zero123.ckpt) "
+        "to a diffusers-format folder for backbone.path=OUT_DIR. The checkpoint is read with weights_only=True.",
+    )
+    conv.add_argument("ckpt", metavar="CKPT", help="original checkpoint (.ckpt, or .safetensors holding its state dict)")
+    conv.add_argument("out_dir", metavar="OUT_DIR", help="folder to write")
+    conv.add_argument("--ema", action="store_true", help="use the EMA weights of the UNet (the official Gen2SM code does not)")
+    conv.add_argument("--image-encoder", default=None, metavar="DIR", help="CLIPVisionModelWithProjection folder, if the checkpoint has no CLIP tower")
+    conv.add_argument("--original-config", default=None, metavar="YAML", help="original LDM config (default: Zero123's)")
+    conv.add_argument("--layout", default="cc_projection", choices=["cc_projection", "clip_camera_projection"])
+    conv.add_argument("--dtype", default="float32", choices=["float32", "float16", "bfloat16"])
     return parser
 
 
@@ -104,6 +119,18 @@ def _run(argv: Sequence[str] | None) -> int:
         if o.startswith("-") or "=" not in o:
             raise ValueError(f"unexpected argument {o!r}: overrides are KEY=VALUE (e.g. score.n_samples=4)")
     args.overrides = extra
+    if args.command == "convert":
+        if extra:
+            raise ValueError(f"convert takes no overrides, got {extra}")
+        from gen2sm.backbones.convert import convert_checkpoint
+        from gen2sm.backbones.zero123 import _dtype
+
+        out = convert_checkpoint(
+            args.ckpt, args.out_dir, ema=args.ema, original_config=args.original_config,
+            image_encoder=args.image_encoder, layout=args.layout, dtype=_dtype(args.dtype),
+        )
+        print(f"converted {Path(args.ckpt).name} ({'EMA' if args.ema else 'non-EMA'} UNet weights) to {out}")
+        return 0
     est = _estimator(args)
     if args.command == "prepare":
         state = _reference(est, args)

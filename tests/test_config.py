@@ -18,12 +18,12 @@ def test_shipped_configs_exist():
     assert {"paper", "light"} <= set(available("preset"))
     assert {"two_side", "two_side_paper", "one_side"} <= set(available("score"))
     assert {"grid_sgd", "grid_paper_sgd", "cma_sgd", "grid_cma_sgd", "grid"} <= set(available("search"))
-    assert "oracle" in available("backbone")
+    assert {"oracle", "zero123_105000", "zero123_165000", "zero123_xl", "stable_zero123", "tiny_random"} <= set(available("backbone"))
     assert (CONFIG_DIR / "gen2sm.yaml").is_file()
 
 
 def test_paper_preset_is_the_official_default():
-    cfg = compose("paper", ["backbone.mesh=duck"])
+    cfg = compose("paper", ["backbone=oracle", "backbone.mesh=duck"])
     score = instantiate_node(cfg, "score", Score)
     search = instantiate_node(cfg, "search", SearchStrategy)
     assert isinstance(score, TwoSideScore)
@@ -75,7 +75,9 @@ def test_errors_name_the_problem():
     with pytest.raises(ValueError, match="does not exist"):
         compose("missing.yaml")
     with pytest.raises(ValueError, match="backbone.mesh"):
-        Gen2SM.from_config("light")  # the oracle needs a mesh
+        Gen2SM.from_config("light", ["backbone=oracle"])  # the oracle needs a mesh
+    with pytest.raises(ValueError, match="(?s)zero123-105000' does not exist.*gen2sm convert"):
+        Gen2SM.from_config("light", ["weights_dir=/nonexistent"])  # default backbone, no weights here
     cfg = compose("paper", ["score._target_=collections.OrderedDict"])
     with pytest.raises(ValueError, match="does not implement"):
         instantiate_node(cfg, "score", Score)

@@ -188,6 +188,21 @@ class Zero123Backbone(NovelViewBackbone):
         return cls(unet, vae, image_encoder, projection, **kwargs)
 
     @classmethod
+    def random(
+        cls,
+        size: str = "tiny",
+        seed: int = 0,
+        flavor: Flavor = "zero123",
+        dtype: torch.dtype | str = torch.float32,
+        device: torch.device | str = "cpu",
+        **kwargs: Any,
+    ) -> Zero123Backbone:
+        """A randomly initialised model (:func:`random_components`): CPU smoke runs and timings."""
+        dtype = _dtype(dtype)
+        info = {"source": f"random:{size}:{seed}", "license": "n/a (random weights)"}
+        return cls(*random_components(size, seed, dtype), flavor=flavor, info=info, **kwargs).to(_device(device))
+
+    @classmethod
     def from_pretrained(
         cls,
         path: str | os.PathLike,
@@ -203,8 +218,9 @@ class Zero123Backbone(NovelViewBackbone):
             path: the folder (``unet/``, ``vae/``, ``image_encoder/`` and ``cc_projection/`` or
                 ``clip_camera_projection/``). A hub id is accepted only if a copy is cached.
             flavor: ``"zero123"`` or ``"stable_zero123"`` (must be given: weights do not tell).
-            dtype: dtype of every component (e.g. ``torch.bfloat16`` on a GPU).
-            device: device of every component.
+            dtype: dtype of every component (e.g. ``torch.bfloat16`` on a GPU; names like
+                ``"bf16"`` work too).
+            device: device of every component; ``"auto"`` picks CUDA when available.
             variant: weight-file variant, e.g. ``"fp16"`` or ``"fp16_ema"``.
             **kwargs: ``max_rows``, ``gradient_checkpointing``.
 
@@ -217,7 +233,7 @@ class Zero123Backbone(NovelViewBackbone):
         dtype = _dtype(dtype)
         unet, vae, image_encoder, projection, info = load_zero123_components(path, dtype=dtype, variant=variant)
         model = cls(unet, vae, image_encoder, projection, flavor=flavor, info=info, **kwargs)
-        return model.to(device)
+        return model.to(_device(device))
 
     def identity(self) -> dict[str, Any]:
         return {
@@ -391,6 +407,12 @@ def _dtype(dtype: torch.dtype | str) -> torch.dtype:
     if str(dtype) not in names:
         raise ValueError(f"dtype must be one of {sorted(names)}, got {dtype!r}")
     return names[str(dtype)]
+
+
+def _device(device: torch.device | str) -> torch.device:
+    if str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
 
 
 def _vae_factor(vae: Any) -> int:

@@ -5,7 +5,7 @@
 # Top-level knobs are shared by the implementations and set by presets:
 defaults:
   - _self_
-  - backbone: oracle
+  - backbone: zero123_105000
   - score: two_side
   - search: grid_sgd
   - preset: paper
@@ -16,7 +16,9 @@ n_samples_refine: 2    # M in refine stages
 refine_iterations: 4   # SGD steps
 refine_lr: 1400.0      # SGD learning rate (each score config sets the value suited to its loss)
 chunk_rows: 256        # denoiser rows per model call
+grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps their activations)
 seed: 0                # every random draw (noise, generation, posterior samples)
 progress: true         # progress bars on long work
+weights_dir: ${oc.env:GEN2SM_WEIGHTS,weights}   # where backbone configs look for weight folders
 bounds:
   elevation: [-90.0, 90.0]

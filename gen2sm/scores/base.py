@@ -136,9 +136,11 @@ class DenoiserObjective(Objective):
         backbone: the denoiser.
         noise: ``(M, *latent)`` float32 noise samples, shared by all candidates and terms.
         timesteps: ``(M,)`` int64 timesteps, one per sample.
-        chunk_rows: maximum rows per ``predict_noise`` call.
+        chunk_rows: maximum rows per ``predict_noise`` call without gradients.
         row_loss: reduction of a residual ``(B, *latent)`` to ``(B,)``.
         n_terms: number of terms of the sum.
+        grad_chunk_rows: maximum rows per call in :meth:`value_and_grad`, whose activations are
+            kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
     """
 
     def __init__(
@@ -149,13 +151,15 @@ class DenoiserObjective(Objective):
         chunk_rows: int,
         row_loss: Callable[[torch.Tensor], torch.Tensor] = mse_row_loss,
         n_terms: int = 1,
+        grad_chunk_rows: int | None = None,
     ) -> None:
-        if chunk_rows < 1:
-            raise ValueError(f"chunk_rows must be a positive integer, got {chunk_rows}")
+        if chunk_rows < 1 or (grad_chunk_rows is not None and grad_chunk_rows < 1):
+            raise ValueError(f"chunk_rows and grad_chunk_rows must be positive integers, got {chunk_rows}, {grad_chunk_rows}")
         self.backbone = backbone
         self.noise = noise
         self.timesteps = timesteps
         self.chunk_rows = int(chunk_rows)
+        self.grad_chunk_rows = int(grad_chunk_rows or chunk_rows)
         self.row_loss = row_loss
         self.n_terms = int(n_terms)
         self.rows = 0
@@ -251,9 +255,10 @@ class DenoiserObjective(Objective):
         device = self.noise.device
         loss = torch.zeros(K, dtype=torch.float64)
         grads = [torch.zeros_like(x) for x in grad_inputs] if grad_inputs is not None else None
+        step = self.grad_chunk_rows if grad_inputs is not None else self.chunk_rows
         for block in self.blocks(el, az, dr, terms):
-            for start in range(0, len(block), self.chunk_rows):
-                rows = torch.arange(start, min(start + self.chunk_rows, len(block)))
+            for start in range(0, len(block), step):
+                rows = torch.arange(start, min(start + step, len(block)))
                 contrib = self._chunk(block, rows, device, K)
                 if grad_inputs is not None:
                     g = torch.autograd.grad(contrib.sum(), grad_inputs, allow_unused=True)
@@ -427,6 +432,7 @@ class DenoisingScore(Score):
         n_samples_refine: M in refine stages (a fresh, fixed noise draw; official: 2).
         timestep_range: fractions ``(lo, hi)`` of the schedule for the stratified timesteps.
         chunk_rows: maximum denoiser rows per model call.
+        grad_chunk_rows: maximum rows per model call when gradients are needed (refinement).
         reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
@@ -438,10 +444,13 @@ class DenoisingScore(Score):
         n_samples_refine: int = 2,
         timestep_range: Sequence[float] = (0.4, 0.43),
         chunk_rows: int = 256,
+        grad_chunk_rows: int = 32,
         reference_input: str = "generation",
         seed: int = 0,
     ) -> None:
-        for name, value in (("n_samples", n_samples), ("n_samples_refine", n_samples_refine), ("chunk_rows", chunk_rows)):
+        for name, value in (
+            ("n_samples", n_samples), ("n_samples_refine", n_samples_refine), ("chunk_rows", chunk_rows), ("grad_chunk_rows", grad_chunk_rows)
+        ):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if reference_input not in ("generation", "score"):
@@ -451,6 +460,7 @@ class DenoisingScore(Score):
         self.timestep_range = (float(timestep_range[0]), float(timestep_range[1]))
         stratified_timesteps(1, self.timestep_range)  # validates the range
         self.chunk_rows = int(chunk_rows)
+        self.grad_chunk_rows = int(grad_chunk_rows)
         self.reference_input = reference_input
         self.seed = int(seed)
 

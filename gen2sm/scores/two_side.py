@@ -194,7 +194,9 @@ class TwoSideObjective(DenoiserObjective):
         purpose: str,
     ) -> None:
         noise, timesteps = score.samples(backbone, purpose)
-        super().__init__(backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0])
+        super().__init__(
+            backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=score.grad_chunk_rows
+        )
         self.score, self.views, self.query_cond, self.query_x0 = score, views, query_cond, query_x0
         self.directions = score.directions if purpose == "search" else score.directions_refine
         self._join_stages(purpose)

@@ -9,5 +9,6 @@ score:
   n_samples_refine: ${n_samples_refine}
   timestep_range: [0.4, 0.43]
   chunk_rows: ${chunk_rows}
+  grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation
   seed: ${seed}

@@ -10,6 +10,7 @@ score:
   directions_refine: both
   timestep_range: [0.4, 0.43]
   chunk_rows: ${chunk_rows}
+  grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation
   seed: ${seed}
   encode_batch: 16
