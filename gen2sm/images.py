@@ -328,7 +328,9 @@ def load_view(
             are not white (some channel ``<= white_threshold``).
         K: ``(3, 3)`` intrinsics in pixels. Default: the render's K or a PNG's metadata K if present,
             else ``f = sqrt(w^2 + h^2)`` with the principal point at the image centre.
-        elevation: camera elevation in degrees, if known; within [-90, 90].
+        elevation: elevation of the camera looking at the object, in degrees, if known; within
+            [-90, 90]. With a ground-truth pose in ``meta["pose"]``, the exact value for the method is
+            ``View.meta["looked_at_viewpoint"]["elevation"]``.
         size: side of the model-size square images (256 for the Zero123 family).
         margin: look-at margin on each side of the bbox (official 0.05).
         exact_look_at: use the exact look-at rotation instead of the official approximation.

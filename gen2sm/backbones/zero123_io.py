@@ -190,6 +190,7 @@ def save_zero123(
     info: dict | None = None,
     safe_serialization: bool = True,
     write_scheduler: bool = True,
+    variant: str | None = None,
 ) -> Path:
     """Write a diffusers-format Zero123 folder that :func:`load_zero123_components` reads.
 
@@ -198,26 +199,31 @@ def save_zero123(
         info: provenance for ``gen2sm.json`` (e.g. ``{"ema": True, "checkpoint": "105000.ckpt"}``).
         safe_serialization: safetensors (default) or ``.bin`` files.
         write_scheduler: also write a DDIM ``scheduler/scheduler_config.json`` with the Zero123 schedule.
+        variant: weight-file variant, e.g. ``"fp16"`` (``diffusion_pytorch_model.fp16.safetensors``).
     """
     if layout not in PROJECTION_LAYOUTS:
         raise ValueError(f"layout must be one of {sorted(PROJECTION_LAYOUTS)}, got {layout!r}")
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
-    unet.save_pretrained(str(root / "unet"), safe_serialization=safe_serialization)
-    vae.save_pretrained(str(root / "vae"), safe_serialization=safe_serialization)
-    image_encoder.save_pretrained(str(root / "image_encoder"), safe_serialization=safe_serialization)
+    kw: dict[str, Any] = {"safe_serialization": safe_serialization}
+    if variant:
+        kw["variant"] = variant
+    unet.save_pretrained(str(root / "unet"), **kw)
+    vae.save_pretrained(str(root / "vae"), **kw)
+    image_encoder.save_pretrained(str(root / "image_encoder"), **kw)
     prefix = PROJECTION_LAYOUTS[layout]
     sd = {f"{prefix}.weight": projection.weight.detach().contiguous(), f"{prefix}.bias": projection.bias.detach().contiguous()}
     (root / layout).mkdir(exist_ok=True)
     (root / layout / "config.json").write_text(
         json.dumps({"in_features": projection.in_features, "out_features": projection.out_features})
     )
+    stem = "diffusion_pytorch_model" + (f".{variant}" if variant else "")
     if safe_serialization:
         from safetensors.torch import save_file
 
-        save_file(sd, str(root / layout / "diffusion_pytorch_model.safetensors"))
+        save_file(sd, str(root / layout / f"{stem}.safetensors"))
     else:
-        torch.save(sd, str(root / layout / "diffusion_pytorch_model.bin"))
+        torch.save(sd, str(root / layout / f"{stem}.bin"))
     if write_scheduler:
         (root / "scheduler").mkdir(exist_ok=True)
         (root / "scheduler" / "scheduler_config.json").write_text(

@@ -245,6 +245,29 @@ def test_both_hub_layouts_and_bin_files_load(tmp_path, components, model, layout
     assert loaded.info["projection_layout"] == layout
 
 
+def test_weight_variants(tmp_path, components, model):
+    root = save_zero123(tmp_path / "v", *components, variant="fp16")
+    assert (root / "unet" / "diffusion_pytorch_model.fp16.safetensors").is_file()
+    _same_outputs(model, Zero123Backbone.from_pretrained(root, variant="fp16"))
+    with pytest.raises(ValueError):
+        Zero123Backbone.from_pretrained(root)  # no default-variant files there
+
+
+def test_gradient_checkpointing_gives_the_same_gradient(components):
+    plain = Zero123Backbone.from_components(*components)
+    ckpt = Zero123Backbone.from_components(*components, gradient_checkpointing=True)
+    assert ckpt.unet.is_gradient_checkpointing
+    cond = plain.encode(images(1))
+    x_t = torch.randn(2, 4, 32, 32, generator=torch.Generator().manual_seed(0))
+    grads = []
+    for bb in (plain, ckpt):
+        d = torch.tensor([0.1, -0.2], requires_grad=True)
+        eps = bb.predict_noise(x_t, torch.tensor([400, 415]), cond.select(torch.tensor([0, 0])), d, d, torch.zeros(2))
+        grads.append(torch.autograd.grad(eps.pow(2).mean(), d)[0])
+    plain.unet.disable_gradient_checkpointing()
+    assert torch.allclose(grads[0], grads[1], atol=1e-6) and float(grads[0].abs().sum()) > 0
+
+
 def test_dtype_and_flavor_are_passed_to_every_component(folder):
     bb = Zero123Backbone.from_pretrained(folder, flavor="stable_zero123", dtype="bf16")
     assert {p.dtype for m in (bb.unet, bb.vae, bb.image_encoder, bb.projection) for p in m.parameters()} == {torch.bfloat16}
