@@ -294,6 +294,24 @@ class Zero123Backbone(NovelViewBackbone):
         inp = torch.cat([x_t.to(self.dtype), concat.to(self.dtype)], dim=1)
         return self.unet(inp, t.to(self.device), encoder_hidden_states=context).sample
 
+    def _guided_eps(
+        self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor, guidance: float
+    ) -> torch.Tensor:
+        """Conditional prediction (``guidance == 1``) or ``ε_u + s (ε_c - ε_u)`` in one doubled batch.
+
+        The unconditional branch has a zero context and a zero ``c_concat``.
+        """
+        if guidance == 1.0:
+            return self._eps(x_t, t, concat, context)
+        both = self._eps(
+            torch.cat([x_t, x_t]),
+            torch.cat([t, t]),
+            torch.cat([torch.zeros_like(concat), concat]),
+            torch.cat([torch.zeros_like(context), context]),
+        )
+        eps_u, eps_c = both.chunk(2)
+        return eps_u + guidance * (eps_c - eps_u)
+
     def predict_noise(
         self,
         x_t: torch.Tensor,
@@ -316,11 +334,7 @@ class Zero123Backbone(NovelViewBackbone):
         for i in range(0, x_t.shape[0], step):
             sl = slice(i, i + step)
             ctx = self.context(cond["clip"][sl], emb[sl])
-            eps = self._eps(x_t[sl], t[sl], cond["concat"][sl], ctx)
-            if guidance != 1.0:
-                eps_u = self._eps(x_t[sl], t[sl], torch.zeros_like(cond["concat"][sl]), torch.zeros_like(ctx))
-                eps = eps_u + guidance * (eps - eps_u)
-            out.append(eps.float())
+            out.append(self._guided_eps(x_t[sl], t[sl], cond["concat"][sl], ctx, guidance).float())
         return torch.cat(out, 0)
 
     def scheduler(self) -> Any:
@@ -372,17 +386,7 @@ class Zero123Backbone(NovelViewBackbone):
             latents = _randn((concat.shape[0], *self.capabilities.latent_shape), generator, concat).to(self.dtype)
             for t in sched.timesteps:
                 tt = torch.full((latents.shape[0],), int(t), device=self.device, dtype=torch.long)
-                if guidance == 1.0:
-                    eps = self._eps(latents, tt, concat, ctx)
-                else:
-                    both = self._eps(
-                        torch.cat([latents, latents]),
-                        torch.cat([tt, tt]),
-                        torch.cat([torch.zeros_like(concat), concat]),
-                        torch.cat([torch.zeros_like(ctx), ctx]),
-                    )
-                    eps_u, eps_c = both.chunk(2)
-                    eps = eps_u + guidance * (eps_c - eps_u)
+                eps = self._guided_eps(latents, tt, concat, ctx, guidance)
                 noise = _randn(latents.shape, generator, latents.float()) if eta > 0 else None
                 latents = sched.step(eps.float(), int(t), latents.float(), eta=eta, variance_noise=noise).prev_sample
                 latents = latents.to(self.dtype)

@@ -141,7 +141,9 @@ def test_unconditional_branch_is_zero_and_guidance_combines(model, monkeypatch):
     assert torch.equal(calls[0][0][:, 4:], cond["concat"]) and torch.equal(calls[0][0][:, :4], x_t)
     calls.clear()
     eps3 = model.predict_noise(x_t, t, cond, z + 0.1, z + 0.3, z, guidance=3.0)
-    (in_c, ctx_c), (in_u, ctx_u) = calls
+    assert len(calls) == 1  # both branches in one doubled batch: [unconditional, conditional]
+    (in_u, in_c), (ctx_u, ctx_c) = calls[0][0].chunk(2), calls[0][1].chunk(2)
+    assert torch.equal(in_c[:, 4:], cond["concat"]) and torch.allclose(ctx_c, expected_ctx, atol=1e-6)
     assert torch.count_nonzero(ctx_u) == 0 and torch.count_nonzero(in_u[:, 4:]) == 0  # zero context and zero c_concat
     eps_u = real(in_u, t, encoder_hidden_states=ctx_u).sample
     assert torch.allclose(eps3, eps_u + 3.0 * (eps1 - eps_u), atol=1e-5)
