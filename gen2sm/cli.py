@@ -5,6 +5,9 @@
     gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json]
     gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...]
     gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
+    gen2sm train CONFIG [KEY=VALUE ...]
+    gen2sm diagnose [MODEL] [--first-seed S] [--objects N] [--views V] [--json]
+    gen2sm demo [--out DIR]
 
 ``REF`` of ``estimate`` is a reference image or a folder written by ``prepare`` (its intermediate
 views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
@@ -85,7 +88,71 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--original-config", default=None, metavar="YAML", help="original LDM config (default: Zero123's)")
     conv.add_argument("--layout", default="cc_projection", choices=["cc_projection", "clip_camera_projection"])
     conv.add_argument("--dtype", default="float32", choices=["float32", "float16", "bfloat16"])
+
+    train = sub.add_parser(
+        "train",
+        usage="gen2sm train CONFIG [KEY=VALUE ...]",
+        help="train gen2sm's small novel-view model (resumable)",
+        description="Train the small Zero123-style model with a curriculum on rendered procedural objects "
+        "(see gen2sm.training.train). Running the same command again resumes from the last checkpoint.",
+    )
+    train.add_argument("config", metavar="CONFIG", help="training YAML, e.g. configs/train/zero123_tiny.yaml")
+
+    diag = sub.add_parser(
+        "diagnose",
+        help="measure whether a model sees the camera (the pose-sensitivity gap)",
+        description="Render held-out pairs of procedural objects and print the pose-sensitivity gap per timestep: "
+        "the relative drop of the noise-prediction error at the true relative pose against poses rotated by 45..315 degrees.",
+    )
+    diag.add_argument("model", metavar="MODEL", nargs="?", default="shipped",
+                      help="a model folder (diffusers format), or 'shipped' for the model shipped with gen2sm (default)")
+    diag.add_argument("--first-seed", type=int, default=100000, help="seed of the first procedural object (default 100000: never trained on)")
+    diag.add_argument("--objects", type=int, default=20, help="number of objects (default 20)")
+    diag.add_argument("--views", type=int, default=4, help="views per object (default 4); pairs are all ordered pairs")
+    diag.add_argument("--seed", type=int, default=123, help="seed of the viewpoints and the noise")
+    diag.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    demo = sub.add_parser(
+        "demo",
+        help="run the whole pipeline with the shipped model on the shipped example pair",
+        description="Estimate the pose of the shipped example query against the shipped reference with the shipped "
+        "small model on the CPU, print the estimate and its error, and write a figure.",
+    )
+    demo.add_argument("--out", default="gen2sm_demo", metavar="DIR", help="folder for the figure and the result (default gen2sm_demo)")
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
     return parser
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    import torch
+
+    from gen2sm.backbones.zero123 import Zero123Backbone
+    from gen2sm.backbones.zero123_tiny import shipped_path
+    from gen2sm.eval.diagnose import pose_sensitivity
+    from gen2sm.training.data import render_view_bank
+
+    if args.objects < 1 or args.views < 2:
+        raise ValueError("--objects must be >= 1 and --views >= 2")
+    path = shipped_path() if args.model == "shipped" else Path(args.model)
+    backbone = Zero123Backbone.from_pretrained(path)
+    objs = [f"procedural:{args.first_seed + i}" for i in range(args.objects)]
+    bank = render_view_bank(objs, args.views, seed=args.seed, progress=True)
+    ci, ti = [], []
+    for o in range(len(objs)):
+        rows = torch.nonzero(bank.object_index == o).flatten().tolist()
+        ci += [a for a in rows for b in rows if a != b]
+        ti += [b for a in rows for b in rows if a != b]
+    ci, ti = torch.tensor(ci), torch.tensor(ti)
+    d_el = torch.deg2rad(bank.elevation[ti] - bank.elevation[ci])
+    d_az = torch.deg2rad(bank.azimuth[ti] - bank.azimuth[ci])
+    res = pose_sensitivity(backbone, bank.images[ci].float(), bank.images[ti].float(), d_el, d_az,
+                           cond_elevation=torch.deg2rad(bank.elevation[ci]), seed=args.seed)
+    if args.json:
+        print(json.dumps({"model": str(path), "objects": objs, **res.to_dict()}, indent=1))
+    else:
+        print(f"model {path}; objects procedural:{args.first_seed}..{args.first_seed + args.objects - 1}, {args.views} views each")
+        print(res.table())
+    return 0
 
 
 def _estimator(args: argparse.Namespace):
@@ -130,6 +197,22 @@ def _run(argv: Sequence[str] | None) -> int:
             image_encoder=args.image_encoder, layout=args.layout, dtype=_dtype(args.dtype),
         )
         print(f"converted {Path(args.ckpt).name} ({'EMA' if args.ema else 'non-EMA'} UNet weights) to {out}")
+        return 0
+    if args.command == "train":
+        from gen2sm.training.train import main as train_main
+
+        train_main(args.config, extra)
+        return 0
+    if args.command == "diagnose":
+        if extra:
+            raise ValueError(f"diagnose takes no overrides, got {extra}")
+        return _diagnose(args)
+    if args.command == "demo":
+        if extra:
+            raise ValueError(f"demo takes no overrides, got {extra}")
+        from gen2sm.demo import run_demo
+
+        run_demo(args.out, progress=not args.quiet)
         return 0
     est = _estimator(args)
     if args.command == "prepare":

@@ -119,16 +119,24 @@ class Gen2SM:
         name_or_path: str | os.PathLike = "paper",
         overrides: Sequence[str] = (),
         extra_search_path: Sequence[str | os.PathLike] = (),
+        backbone: NovelViewBackbone | None = None,
     ) -> Gen2SM:
         """Build an estimator from a preset name or a YAML file plus Hydra overrides.
 
         Example: ``Gen2SM.from_config("light", overrides=["backbone.mesh=duck"])``.
         See :mod:`gen2sm.config` for the layout and plugin mechanism.
+
+        Args:
+            backbone: an already built backbone to use instead of instantiating the config's (e.g.
+                one loaded model shared by several estimators); the config's backbone node is then
+                not instantiated.
         """
         from gen2sm.config import compose, instantiate_node
 
         cfg = compose(name_or_path, overrides, extra_search_path)
-        backbone = instantiate_node(cfg, "backbone", NovelViewBackbone)
+        if backbone is not None and not isinstance(backbone, NovelViewBackbone):
+            raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
+        backbone = backbone if backbone is not None else instantiate_node(cfg, "backbone", NovelViewBackbone)
         score = instantiate_node(cfg, "score", Score)
         search = instantiate_node(cfg, "search", SearchStrategy)
         lo, hi = cfg.get("bounds", {}).get("elevation", (-90.0, 90.0))

@@ -65,7 +65,7 @@ class ToyBackbone(NovelViewBackbone):
         return (x_t.float() - ab.sqrt() * x0) / (1.0 - ab).sqrt()
 
     def generate(self, cond, d_elevation, d_azimuth, d_radius, *, cond_elevation=None, steps=50, guidance=3.0, eta=1.0,
-                 generator=None, batch_size=32, progress=False):
+                 generator=None, batch_size=32, progress=False, initial_noise=None):
         vp = cond["viewpoint"]
         el = (vp[:, 0] + torch.rad2deg(d_elevation.double())).tolist()
         az = (vp[:, 1] + torch.rad2deg(d_azimuth.double())).tolist()

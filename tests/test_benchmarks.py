@@ -35,3 +35,20 @@ def test_oracle_accuracy_runs(capsys):
     pytest.importorskip("pyrender")
     load("oracle_accuracy").main(["--preset", "light", "--objects", "procedural:0", "--queries", "1", "--", "n_views=4", "backbone.lighting=flat"])
     assert "summary" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_accuracy_benchmark_runs_every_track_kind(tmp_path, capsys):
+    pytest.importorskip("pyrender")
+    import json
+
+    load("accuracy").main(["--tracks", "a", "d", "--objects", "1", "--queries", "1", "--n-views", "2", "--samples", "1",
+                           "--strengths", "1", "--out", str(tmp_path)])
+    runs = json.loads((tmp_path / "results.json").read_text())["runs"]
+    assert set(runs) == {f"{t}/{m}" for t in ("a", "d1") for m in ("two_side", "one_side", "generate_match")}
+    rows = {k: v["summary"]["rows_per_query"] / v["pairs"][0]["rows"] for k, v in runs.items()}
+    assert all(r == 1.0 for r in rows.values())
+    # equal rows per candidate: two-side 2 N M = 4; one-side M = 4; generate-and-match 2 steps x 2
+    per_candidate = {k.split("/")[1]: v["pairs"][0]["rows"] for k, v in runs.items() if k.startswith("a/")}
+    assert per_candidate["two_side"] == per_candidate["one_side"] == per_candidate["generate_match"]
+    assert "| a | two_side |" in (tmp_path / "table.md").read_text() and "p (vs chance)" in capsys.readouterr().out

@@ -109,3 +109,11 @@ def test_a_third_party_plugin_is_loaded_by_an_override(monkeypatch):
     pose = est.estimate(st_h, query)
     assert abs(pose.elevation - 40.0) < 3 and abs(pose.azimuth - 90.0) < 3
     sys.modules.pop("huber_score", None)
+
+
+def test_demo_preset_uses_the_shipped_model_and_its_timesteps():
+    cfg = compose("demo")
+    assert cfg.backbone._target_ == "gen2sm.backbones.zero123_tiny.load_tiny" and cfg.backbone.path is None
+    assert cfg.n_views == 8 and list(cfg.score.timestep_range) == [0.55, 0.65]
+    assert list(compose("demo", ["score=one_side"]).score.timestep_range) == [0.55, 0.65]
+    assert "generate_match" in available("score") and "zero123_tiny" in available("backbone")

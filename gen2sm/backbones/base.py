@@ -228,5 +228,11 @@ class NovelViewBackbone(torch.nn.Module, ABC):
         generator: torch.Generator | None = None,
         batch_size: int = 32,
         progress: bool = False,
+        initial_noise: torch.Tensor | None = None,
     ) -> GeneratedViews:
-        """Generate one novel view per row of ``cond`` at the given deltas (radians)."""
+        """Generate one novel view per row of ``cond`` at the given deltas (radians).
+
+        ``initial_noise`` ``(B, *latent_shape)``, if given, is the sampler's starting noise (with
+        ``eta = 0`` the result is then a deterministic function of it: common random numbers across
+        candidates); otherwise it is drawn from ``generator``. Backbones without a sampler ignore it.
+        """

@@ -32,6 +32,20 @@ cannot represent (below a degree for centred objects; ``benchmarks/oracle_accura
 Targets beyond the pole (elevation above 90°) are folded to the same camera position,
 ``(180° - θ, φ + 180°)``, seen without roll.
 
+**Controlled degradation (a simulation, labelled as one).** With ``degradation = s > 0`` the oracle
+stops being perfect in a documented way that grows with the viewpoint change, so the paper's
+mechanism can be tested under stated assumptions: for a condition → target change of ``δ`` degrees
+(the angle between the two camera directions) it predicts, instead of :math:`x_0^*`,
+
+.. math:: \tilde x_0 = (1 - w)\,\big[(1 - w)\,x_0^* + w\,G_\sigma(x_0^*)\big] + w\,x_0^{cond},
+          \qquad w = \min(1,\ s\,\delta / 180°),
+
+the target blurred (Gaussian, ``σ = degradation_blur`` pixels of the ``resolution`` grid) and blended
+toward the condition view itself in proportion to ``δ``; ``generate`` returns the same degraded
+images. ``s = 1`` turns a 180° change into a copy of the condition. It models a generator that
+hedges toward its input for far views, which is what the two-side score is claimed to be robust to;
+it does not model a real model's failure modes (hallucinated parts, wrong textures).
+
 ``latent_scale`` sets the loss scale. The official refinement learning rate (1400° per unit
 gradient) was tuned to Zero123's flat loss summed over the intermediate views of a step; pixel
 residuals are far steeper. The curvature of the summed loss grows with the number of views ``N``
@@ -80,6 +94,9 @@ class OracleBackbone(NovelViewBackbone):
         fd_step_radius: finite-difference step for the radius.
         tol: accepted error of a render's looked-at viewpoint, degrees (see the module docstring).
         cache_size: renders kept in memory.
+        degradation: strength ``s >= 0`` of the simulated generation error (module docstring); 0 is
+            the exact oracle.
+        degradation_blur: blur ``σ`` in ``resolution`` pixels at full degradation.
     """
 
     def __init__(
@@ -95,6 +112,8 @@ class OracleBackbone(NovelViewBackbone):
         fd_step_radius: float = 0.02,
         tol: float = 0.25,
         cache_size: int = 50_000,
+        degradation: float = 0.0,
+        degradation_blur: float = 2.0,
     ) -> None:
         super().__init__()
         from gen2sm.data.synthetic import Renderer, load_mesh
@@ -105,6 +124,9 @@ class OracleBackbone(NovelViewBackbone):
             raise ValueError(f"image_size ({image_size}) must be a multiple of resolution ({resolution})")
         if latent_scale <= 0 or fd_step <= 0 or fd_step_radius <= 0:
             raise ValueError("latent_scale, fd_step and fd_step_radius must be positive")
+        if not (math.isfinite(degradation) and degradation >= 0) or not (math.isfinite(degradation_blur) and degradation_blur > 0):
+            raise ValueError(f"degradation must be >= 0 and degradation_blur > 0, got {degradation} and {degradation_blur}")
+        self.degradation, self.degradation_blur = float(degradation), float(degradation_blur)
         self.mesh_spec = mesh if isinstance(mesh, str) else getattr(mesh, "metadata", {}).get("name", "mesh")
         self._renderer = Renderer(load_mesh(mesh) if isinstance(mesh, str) else mesh, size=render_size, fov=fov, lighting=lighting)
         self.resolution, self.render_size, self.fov, self.lighting = resolution, render_size, float(fov), lighting
@@ -139,6 +161,7 @@ class OracleBackbone(NovelViewBackbone):
             "render_size": self.render_size,
             "lighting": self.lighting,
             "latent_scale": self.latent_scale,
+            **({"degradation": self.degradation, "degradation_blur": self.degradation_blur} if self.degradation else {}),
         }
 
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
@@ -194,8 +217,32 @@ class OracleBackbone(NovelViewBackbone):
         target_az = vp[:, 1].to(d_azimuth) + torch.rad2deg(d_azimuth)
         target_r = vp[:, 2].to(d_radius) + d_radius
         x0 = _RenderTargets.apply(self, target_el, target_az, target_r).to(x_t.device)
+        if self.degradation:
+            x0 = self.degrade(x0, vp[:, 0].to(d_elevation), target_el, torch.rad2deg(d_azimuth), self._targets(
+                vp[:, 0].cpu(), vp[:, 1].cpu(), vp[:, 2].cpu()).to(x_t.device))
         ab = self.alphas_cumprod.to(x_t.device)[t].float().view(-1, 1, 1, 1)
         return (x_t.float() - ab.sqrt() * x0) / (1.0 - ab).sqrt()
+
+    def degradation_weight(self, cond_elevation: torch.Tensor, target_elevation: torch.Tensor, d_azimuth: torch.Tensor) -> torch.Tensor:
+        """``w = min(1, s δ / 180°)`` with ``δ`` the angle between the camera directions (degrees in)."""
+        e1, e2, da = (torch.deg2rad(x.double()) for x in (cond_elevation, target_elevation, d_azimuth))
+        cos_delta = torch.sin(e1) * torch.sin(e2) + torch.cos(e1) * torch.cos(e2) * torch.cos(da)
+        delta = torch.rad2deg(torch.arccos(cos_delta.clamp(-1.0 + 1e-12, 1.0 - 1e-12)))
+        return (self.degradation * delta / 180.0).clamp(max=1.0).float()
+
+    def degrade(self, x0: torch.Tensor, cond_elevation: torch.Tensor, target_elevation: torch.Tensor,
+                d_azimuth: torch.Tensor, x_cond: torch.Tensor) -> torch.Tensor:
+        """The simulated generation error of the module docstring; differentiable in the angles.
+
+        ``x0`` and ``x_cond`` are ``(B, 3, S, S)`` latents or images; the blur scales with ``S / resolution``.
+        """
+        import kornia
+
+        w = self.degradation_weight(cond_elevation, target_elevation, d_azimuth).to(x0.device).view(-1, 1, 1, 1)
+        sigma = self.degradation_blur * x0.shape[-1] / self.resolution
+        k = 2 * int(math.ceil(3 * sigma)) + 1
+        blurred = kornia.filters.gaussian_blur2d(x0, (k, k), (sigma, sigma), border_type="replicate")
+        return (1 - w) * ((1 - w) * x0 + w * blurred) + w * x_cond.to(x0)
 
     def generate(
         self,
@@ -211,6 +258,7 @@ class OracleBackbone(NovelViewBackbone):
         generator: torch.Generator | None = None,
         batch_size: int = 32,
         progress: bool = False,
+        initial_noise: torch.Tensor | None = None,
     ) -> GeneratedViews:
         """Prepared renders at the target (looked-at) viewpoints; sampler settings are ignored."""
         vp = cond["viewpoint"].cpu()
@@ -218,8 +266,12 @@ class OracleBackbone(NovelViewBackbone):
         az = (vp[:, 1] + torch.rad2deg(d_azimuth.detach().double().cpu())).tolist()
         r = (vp[:, 2] + d_radius.detach().double().cpu()).tolist()
         images, meta = [], []
-        for e, a, rr in zip(el, az, r):
+        for i, (e, a, rr) in enumerate(zip(el, az, r)):
             image, _, position = self._solve(e, a, rr)
+            if self.degradation:
+                cond_image = self._solve(float(vp[i, 0]), float(vp[i, 1]), float(vp[i, 2]))[0]
+                image = self.degrade(image[None], vp[i : i + 1, 0], torch.tensor([e]), torch.tensor([a - float(vp[i, 1])]),
+                                     cond_image[None])[0].clamp(0.0, 1.0)
             images.append(image)
             # The oracle's image "at v" is defined as the solved render for v, so the view is at v.
             fe, fa = _fold(e, a)

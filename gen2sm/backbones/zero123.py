@@ -32,6 +32,14 @@ folder — ``unet/`` (UNet2DConditionModel), ``vae/`` (AutoencoderKL), ``image_e
 bennyguo/*, ashawkey/*), safetensors or ``.bin`` (read with ``weights_only=True``). A
 ``model_index.json`` is ignored: the community pipeline classes it names are not importable.
 
+**Pixel-space pathway models** (gen2sm's own small model, :mod:`gen2sm.backbones.zero123_tiny`):
+built with ``vae=None, image_encoder=None, projection=None`` and ``pathways`` (see
+:mod:`gen2sm.backbones.pathways`), the same class runs a UNet whose "latent" is the image
+``2 x - 1`` at ``unet.sample_size``, whose input is ``[x_t, condition image, ray maps]`` and whose
+class label is the camera vector ``T``; its noise schedule and prediction type come from the folder's
+scheduler config (v-prediction is converted to ε, ``ε = √ᾱ v + √(1-ᾱ) x_t``). The real models'
+path is unchanged: no pathways, the rebuilt Zero123 schedule, ε-prediction.
+
 **Other model families** (capabilities, ``backbones.md`` §4): the interface admits them without
 changing the scores, which check :attr:`Capabilities.scores_arbitrary_pose`:
 
@@ -55,6 +63,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone
+from gen2sm.backbones.pathways import RAY_FOV, check_pathways, input_channels, unet_input
 from gen2sm.diffusion import BETA_END, BETA_START, NUM_TRAIN_TIMESTEPS, scaled_linear_alphas_cumprod
 
 __all__ = [
@@ -158,26 +167,55 @@ class Zero123Backbone(NovelViewBackbone):
         max_rows: int | None = None,
         gradient_checkpointing: bool = False,
         info: Mapping[str, Any] | None = None,
+        pathways: Sequence[str] = (),
+        scheduler_config: Mapping[str, Any] | None = None,
+        ray_fov: float = RAY_FOV,
     ) -> None:
         super().__init__()
         if flavor not in FLAVORS:
             raise ValueError(f"flavor must be one of {FLAVORS}, got {flavor!r}")
-        _check_components(unet, vae, image_encoder, projection)
+        self.pathways = check_pathways(pathways)
+        self.pixel = vae is None
+        if self.pixel:
+            if flavor != "zero123":
+                raise ValueError("pixel-space pathway models use the zero123 camera vector; flavor must be 'zero123'")
+            _check_pixel_components(unet, image_encoder, projection, self.pathways)
+        else:
+            if self.pathways:
+                raise ValueError(f"camera pathways {list(self.pathways)} are only supported by pixel-space models (vae=None)")
+            _check_components(unet, vae, image_encoder, projection)
         self.unet, self.vae, self.image_encoder, self.projection = unet, vae, image_encoder, projection
         self.flavor = flavor
         self.max_rows = max_rows
+        self.ray_fov = float(ray_fov)
         self.info = dict(info or {})
         for m in (unet, vae, image_encoder, projection):
-            m.requires_grad_(False)
-            m.eval()
+            if m is not None:
+                m.requires_grad_(False)
+                m.eval()
         if gradient_checkpointing:
             unet.enable_gradient_checkpointing()
-        self.register_buffer("_alphas_cumprod", scaled_linear_alphas_cumprod(), persistent=False)
+        self.scheduler_config = None if scheduler_config is None else dict(scheduler_config)
+        if self.scheduler_config is None:
+            if self.pixel:
+                raise ValueError("a pixel-space model needs its scheduler_config (the folder's scheduler/scheduler_config.json)")
+            alphas, self.prediction_type = scaled_linear_alphas_cumprod(), "epsilon"
+        else:
+            from gen2sm.backbones.zero123_tiny import tiny_scheduler
+
+            sched = tiny_scheduler(self.scheduler_config)
+            alphas = sched.alphas_cumprod.to(torch.float64)
+            self.prediction_type = str(sched.config.prediction_type)
+            if self.prediction_type not in ("epsilon", "v_prediction"):
+                raise ValueError(f"scheduler: prediction_type {self.prediction_type!r} is not supported (epsilon or v_prediction)")
+        self.register_buffer("_alphas_cumprod", alphas, persistent=False)
         latent = int(unet.config.sample_size)
+        channels = int(unet.config.out_channels) if self.pixel else 4
         self.capabilities = Capabilities(
-            latent_shape=(4, latent, latent),
-            image_size=latent * _vae_factor(vae),
-            pose_signature="relative+condition_elevation" if flavor == "stable_zero123" else "relative",
+            latent_shape=(channels, latent, latent),
+            image_size=latent if self.pixel else latent * _vae_factor(vae),
+            pose_signature="relative+condition_elevation" if flavor == "stable_zero123" or self.pixel else "relative",
+            prediction_type=self.prediction_type,
             license=str(self.info.get("license", LICENSES[flavor])),
         )
 
@@ -232,6 +270,10 @@ class Zero123Backbone(NovelViewBackbone):
 
         dtype = _dtype(dtype)
         unet, vae, image_encoder, projection, info = load_zero123_components(path, dtype=dtype, variant=variant)
+        if vae is None:  # a pixel-space pathway model declares its pathways and schedule in the folder
+            kwargs.setdefault("pathways", info.get("pathways", ()))
+            kwargs.setdefault("scheduler_config", info.get("scheduler_config"))
+            kwargs.setdefault("ray_fov", float(info.get("ray_fov", RAY_FOV)))
         model = cls(unet, vae, image_encoder, projection, flavor=flavor, info=info, **kwargs)
         return model.to(_device(device))
 
@@ -242,6 +284,7 @@ class Zero123Backbone(NovelViewBackbone):
             "source": str(self.info.get("source", "components")),
             "ema": self.info.get("ema"),
             "dtype": str(self.dtype).replace("torch.", ""),
+            **({"pathways": list(self.pathways), "prediction_type": self.prediction_type} if self.pixel else {}),
         }
 
     # -- interface ---------------------------------------------------------------------------------
@@ -260,8 +303,13 @@ class Zero123Backbone(NovelViewBackbone):
 
     @torch.no_grad()
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
-        """CLIP embedding ``clip`` ``(B, 1, D)`` and unscaled posterior mode ``concat`` ``(B, 4, h, w)``."""
+        """CLIP embedding ``clip`` ``(B, 1, D)`` and unscaled posterior mode ``concat`` ``(B, 4, h, w)``.
+
+        Pixel-space models: ``concat`` is the image itself, ``2 x - 1`` at the model size, and no ``clip``.
+        """
         x = self._model_input(images)
+        if self.pixel:
+            return Condition({"concat": x})
         pixel = clip_preprocess(x.float(), int(self.image_encoder.config.image_size)).to(self.dtype)
         clip = self.image_encoder(pixel_values=pixel).image_embeds[:, None, :]
         concat = self.vae.encode(x).latent_dist.mode()
@@ -276,6 +324,8 @@ class Zero123Backbone(NovelViewBackbone):
     ) -> torch.Tensor:
         """``0.18215 *`` a posterior sample (seeded by ``generator``), float32 ``(B, 4, h, w)``."""
         x = self._model_input(images)
+        if self.pixel:  # deterministic: the image is the latent
+            return x.float()
         posterior = self.vae.encode(x).latent_dist
         sample = posterior.mean + posterior.std * _randn(posterior.mean.shape, generator, posterior.mean)
         return (SCALE_FACTOR * sample).float()
@@ -286,31 +336,70 @@ class Zero123Backbone(NovelViewBackbone):
         """:func:`camera_embedding` with this model's flavor."""
         return camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation, self.flavor)
 
-    def context(self, clip: torch.Tensor, embedding: torch.Tensor) -> torch.Tensor:
-        """Cross-attention context ``projection(cat[clip, T])``, ``(B, 1, 768)``."""
+    def context(self, clip: torch.Tensor | None, embedding: torch.Tensor) -> torch.Tensor | None:
+        """Cross-attention context ``projection(cat[clip, T])``, ``(B, 1, 768)``; ``None`` without CLIP."""
+        if clip is None or self.projection is None:
+            return None
         return self.projection(torch.cat([clip, embedding.to(clip.dtype)[:, None, :]], dim=-1))
 
-    def _eps(self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        inp = torch.cat([x_t.to(self.dtype), concat.to(self.dtype)], dim=1)
-        return self.unet(inp, t.to(self.device), encoder_hidden_states=context).sample
+    def _output(self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor | None,
+                embedding: torch.Tensor, unconditional: torch.Tensor | None = None,
+                cond_elevation: torch.Tensor | None = None) -> torch.Tensor:
+        """The UNet's raw output (ε or v, the model's prediction type) in the model dtype."""
+        x_t = x_t.to(self.dtype)
+        t = t.to(self.device)
+        if self.pixel:
+            inp, labels = unet_input(x_t, concat.to(self.dtype), embedding, self.pathways, self.ray_fov, unconditional,
+                                     cond_elevation)
+            return self.unet(inp, t, encoder_hidden_states=None, class_labels=labels).sample
+        concat = concat.to(self.dtype)
+        if unconditional is not None:
+            keep = (~unconditional).to(self.dtype)
+            concat = concat * keep.view(-1, 1, 1, 1)
+            context = context * keep.view(-1, 1, 1)
+        return self.unet(torch.cat([x_t, concat], dim=1), t, encoder_hidden_states=context).sample
 
-    def _guided_eps(
-        self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor, guidance: float
-    ) -> torch.Tensor:
-        """Conditional prediction (``guidance == 1``) or ``ε_u + s (ε_c - ε_u)`` in one doubled batch.
+    def _guided(self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor | None,
+                embedding: torch.Tensor, guidance: float, cond_elevation: torch.Tensor | None = None) -> torch.Tensor:
+        """Conditional output (``guidance == 1``) or ``out_u + s (out_c - out_u)`` in one doubled batch.
 
-        The unconditional branch has a zero context and a zero ``c_concat``.
+        The unconditional branch has a zero context and a zero ``c_concat`` (pathway models: also
+        zero ray maps and a zero class label).
         """
         if guidance == 1.0:
-            return self._eps(x_t, t, concat, context)
-        both = self._eps(
+            return self._output(x_t, t, concat, context, embedding, None, cond_elevation)
+        n = x_t.shape[0]
+        uncond = torch.cat([torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)]).to(self.device)
+        both = self._output(
             torch.cat([x_t, x_t]),
             torch.cat([t, t]),
-            torch.cat([torch.zeros_like(concat), concat]),
-            torch.cat([torch.zeros_like(context), context]),
+            torch.cat([concat, concat]),
+            None if context is None else torch.cat([context, context]),
+            torch.cat([embedding, embedding]),
+            uncond,
+            None if cond_elevation is None else torch.cat([cond_elevation, cond_elevation]),
         )
-        eps_u, eps_c = both.chunk(2)
-        return eps_u + guidance * (eps_c - eps_u)
+        out_u, out_c = both.chunk(2)
+        return out_u + guidance * (out_c - out_u)
+
+    def _cond_elevation(self, cond_elevation: torch.Tensor | None, n: int, sl: slice) -> torch.Tensor | None:
+        """Rows ``sl`` of the condition elevations (radians) that a pathway model needs; checked."""
+        if not self.pixel:
+            return None
+        if cond_elevation is None:
+            raise ValueError(
+                "this pathway model needs the absolute elevation of each condition view (cond_elevation, radians): "
+                "its ray maps and warp are built in the true relative frame"
+            )
+        ce = torch.as_tensor(cond_elevation).float().reshape(-1).to(self.device)
+        return ce.expand(n)[sl] if ce.numel() == 1 else ce[sl]
+
+    def to_epsilon(self, output: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """Noise from the model's output, float32: identity for ε, ``√ᾱ v + √(1-ᾱ) x_t`` for v."""
+        if self.prediction_type == "epsilon":
+            return output.float()
+        ab = self.alphas_cumprod.to(output.device)[t.to(output.device)].float().view(-1, *([1] * (output.ndim - 1)))
+        return ab.sqrt() * output.float() + (1.0 - ab).sqrt() * x_t.float()
 
     def predict_noise(
         self,
@@ -331,15 +420,26 @@ class Zero123Backbone(NovelViewBackbone):
         emb = self.camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation).to(self.device)
         step = self.max_rows or x_t.shape[0]
         out = []
+        clip = cond.tensors.get("clip")
         for i in range(0, x_t.shape[0], step):
             sl = slice(i, i + step)
-            ctx = self.context(cond["clip"][sl], emb[sl])
-            out.append(self._guided_eps(x_t[sl], t[sl], cond["concat"][sl], ctx, guidance).float())
+            ctx = self.context(None if clip is None else clip[sl], emb[sl])
+            raw = self._guided(x_t[sl], t[sl], cond["concat"][sl], ctx, emb[sl], guidance,
+                               self._cond_elevation(cond_elevation, x_t.shape[0], sl))
+            out.append(self.to_epsilon(raw, x_t[sl], t[sl]))
         return torch.cat(out, 0)
 
     def scheduler(self) -> Any:
-        """A fresh DDIM scheduler with the Zero123 sampling settings (built from constants)."""
+        """A fresh DDIM scheduler with the Zero123 sampling settings (built from constants).
+
+        Pathway models: the scheduler of their folder (:mod:`gen2sm.backbones.zero123_tiny`).
+        """
         from diffusers import DDIMScheduler
+
+        if self.scheduler_config is not None:
+            from gen2sm.backbones.zero123_tiny import tiny_scheduler
+
+            return tiny_scheduler(self.scheduler_config)
 
         return DDIMScheduler(
             num_train_timesteps=NUM_TRAIN_TIMESTEPS,
@@ -368,6 +468,7 @@ class Zero123Backbone(NovelViewBackbone):
         generator: torch.Generator | None = None,
         batch_size: int = 32,
         progress: bool = False,
+        initial_noise: torch.Tensor | None = None,
     ) -> GeneratedViews:
         """DDIM sampling with classifier-free guidance, decoded in chunks; images in [0, 1].
 
@@ -381,16 +482,25 @@ class Zero123Backbone(NovelViewBackbone):
             sl = slice(i, min(i + batch_size, n))
             sched = self.scheduler()
             sched.set_timesteps(steps)
-            clip, concat = cond["clip"][sl], cond["concat"][sl]
-            ctx = self.context(clip, emb[sl])
-            latents = _randn((concat.shape[0], *self.capabilities.latent_shape), generator, concat).to(self.dtype)
+            clip = cond.tensors.get("clip")
+            concat = cond["concat"][sl]
+            ctx = self.context(None if clip is None else clip[sl], emb[sl])
+            if initial_noise is not None:
+                if initial_noise.shape != (n, *self.capabilities.latent_shape):
+                    raise ValueError(f"initial_noise must have shape {(n, *self.capabilities.latent_shape)}, got {tuple(initial_noise.shape)}")
+                latents = initial_noise[sl].to(device=self.device, dtype=self.dtype)
+            else:
+                latents = _randn((concat.shape[0], *self.capabilities.latent_shape), generator, concat).to(self.dtype)
             for t in sched.timesteps:
                 tt = torch.full((latents.shape[0],), int(t), device=self.device, dtype=torch.long)
-                eps = self._guided_eps(latents, tt, concat, ctx, guidance)
-                noise = _randn(latents.shape, generator, latents.float()) if eta > 0 else None
-                latents = sched.step(eps.float(), int(t), latents.float(), eta=eta, variance_noise=noise).prev_sample
+                out = self._guided(latents, tt, concat, ctx, emb[sl], guidance, self._cond_elevation(cond_elevation, n, sl))
+                # At a zero-terminal-SNR step (ᾱ_t = 0, pathway models) DDIM's η-variance exceeds
+                # 1 - ᾱ_prev and the step is NaN; that step is taken deterministically (η = 0).
+                eta_t = 0.0 if float(self.alphas_cumprod[int(t)]) == 0.0 else eta
+                noise = _randn(latents.shape, generator, latents.float()) if eta_t > 0 else None
+                latents = sched.step(out.float(), int(t), latents.float(), eta=eta_t, variance_noise=noise).prev_sample
                 latents = latents.to(self.dtype)
-            decoded = self.vae.decode(latents / SCALE_FACTOR).sample
+            decoded = latents if self.pixel else self.vae.decode(latents / SCALE_FACTOR).sample
             images.append(((decoded.float() + 1.0) / 2.0).clamp(0.0, 1.0).cpu())
         return GeneratedViews(torch.cat(images, 0), [{} for _ in range(n)])
 
@@ -444,6 +554,26 @@ def _check_components(unet: Any, vae: Any, image_encoder: Any, projection: torch
     cross = cross[0] if isinstance(cross, (list, tuple)) else cross
     if projection.out_features != cross:
         raise ValueError(f"camera projection: out_features {projection.out_features} != unet cross_attention_dim {cross}")
+
+
+def _check_pixel_components(unet: Any, image_encoder: Any, projection: Any, pathways: Sequence[str]) -> None:
+    """Shape checks of a pixel-space pathway model (no VAE, no CLIP)."""
+    if image_encoder is not None or projection is not None:
+        raise ValueError("a pixel-space pathway model (vae=None) has no image_encoder and no camera projection")
+    uc = unet.config
+    want = input_channels(int(uc.out_channels), pathways)
+    if uc.in_channels != want:
+        raise ValueError(
+            f"unet: a pixel-space model with pathways {list(pathways)} needs {want} input channels "
+            f"(x_t {uc.out_channels} + condition {uc.out_channels}{' + rays 6' if 'camera_rays' in pathways else ''}"
+            f"{' + warp 4' if 'camera_warp' in pathways else ''}), got {uc.in_channels}"
+        )
+    film = getattr(uc, "class_embed_type", None) == "projection" and getattr(uc, "projection_class_embeddings_input_dim", None) == 4
+    if ("camera_film" in pathways) != film:
+        raise ValueError(
+            "unet: the 'camera_film' pathway needs class_embed_type='projection' with "
+            "projection_class_embeddings_input_dim=4, and only with that pathway"
+        )
 
 
 def random_components(size: str = "tiny", seed: int = 0, dtype: torch.dtype = torch.float32) -> tuple[Any, Any, Any, torch.nn.Linear]:

@@ -145,6 +145,9 @@ def load_zero123_components(
     from transformers import CLIPVisionModelWithProjection
 
     root = resolve_folder(path)
+    provenance = _read_provenance(root)
+    if provenance.get("latent") == "pixel":
+        return _load_pixel_model(root, provenance, dtype, variant)
     check_scheduler(root)
     for sub in ("unet", "vae", "image_encoder"):
         if not (root / sub / "config.json").is_file():
@@ -178,6 +181,52 @@ def load_zero123_components(
             pass
         info["source"] = str(root)
     return unet, vae, image_encoder, projection, info
+
+
+def _read_provenance(root: Path) -> dict[str, Any]:
+    prov = root / PROVENANCE_FILE
+    if not prov.is_file():
+        return {}
+    try:
+        data = json.loads(prov.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{prov} is not valid JSON") from exc
+    return data if isinstance(data, dict) else {}
+
+
+def _load_pixel_model(
+    root: Path, provenance: dict[str, Any], dtype: torch.dtype, variant: str | None
+) -> tuple[Any, None, None, None, dict]:
+    """A pixel-space pathway model (``gen2sm.json`` says ``"latent": "pixel"``): UNet and scheduler only."""
+    from diffusers import UNet2DConditionModel
+
+    from gen2sm.backbones.pathways import check_pathways
+
+    if not (root / "unet" / "config.json").is_file():
+        raise ValueError(f"unet: {root / 'unet' / 'config.json'} is missing in the pixel-space model folder '{root}'")
+    sched_path = root / "scheduler" / "scheduler_config.json"
+    if not sched_path.is_file():
+        raise ValueError(f"scheduler: {sched_path} is missing; a pixel-space model declares its own noise schedule there")
+    try:
+        sched_cfg = json.loads(sched_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"scheduler: {sched_path} is not valid JSON") from exc
+    declared = provenance.get("prediction_type")
+    if declared is not None and sched_cfg.get("prediction_type") != declared:
+        raise ValueError(
+            f"scheduler: prediction_type {sched_cfg.get('prediction_type')!r} disagrees with {PROVENANCE_FILE}'s {declared!r}"
+        )
+    pathways = check_pathways(provenance.get("pathways", ()))
+    kw: dict[str, Any] = dict(local_files_only=True, torch_dtype=dtype)
+    if variant:
+        kw["variant"] = variant
+    try:
+        unet = UNet2DConditionModel.from_pretrained(str(root), subfolder="unet", **kw)
+    except (OSError, EnvironmentError) as exc:
+        raise ValueError(f"unet: cannot load from {root / 'unet'}: {exc}") from exc
+    info: dict[str, Any] = {**provenance, "source": str(root), "variant": variant, "pathways": list(pathways),
+                            "scheduler_config": sched_cfg}
+    return unet, None, None, None, info
 
 
 def save_zero123(

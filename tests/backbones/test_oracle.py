@@ -113,3 +113,44 @@ def test_needs_true_viewpoints(oracle):
         oracle.encode_target(torch.ones(1, 3, 100, 100))
     with pytest.raises(ValueError, match="resolution"):
         OracleBackbone("procedural:1", resolution=2)
+
+
+# -- the controlled-degradation simulation ---------------------------------------------------------
+@pytest.fixture(scope="module")
+def degraded():
+    return OracleBackbone("procedural:1", resolution=32, render_size=96, lighting="flat", degradation=1.0, degradation_blur=1.5)
+
+
+def test_degradation_weight_grows_with_the_viewpoint_change(degraded):
+    w = degraded.degradation_weight(torch.tensor([0.0, 0.0, 0.0, 30.0]), torch.tensor([0.0, 0.0, 90.0, 30.0]),
+                                    torch.tensor([0.0, 90.0, 0.0, 180.0]))
+    torch.testing.assert_close(w, torch.tensor([0.0, 0.5, 0.5, 2 * 120.0 / 360.0]), atol=1e-4, rtol=0)
+    strong = OracleBackbone.__new__(OracleBackbone)
+    strong.degradation = 4.0
+    assert float(OracleBackbone.degradation_weight(strong, torch.tensor([0.0]), torch.tensor([0.0]), torch.tensor([90.0]))) == 1.0
+
+
+def test_full_degradation_returns_the_condition_and_none_changes_nothing(degraded):
+    x0, xc = torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32)
+    out = degraded.degrade(x0, torch.tensor([0.0]), torch.tensor([0.0]), torch.tensor([180.0]), xc)
+    torch.testing.assert_close(out, xc)
+    same = degraded.degrade(x0, torch.tensor([10.0]), torch.tensor([10.0]), torch.tensor([0.0]), xc)
+    torch.testing.assert_close(same, x0)
+
+
+def test_degraded_oracle_residual_is_zero_only_without_a_viewpoint_change(oracle, degraded):
+    ref, query = view(degraded, 30.0, 10.0), view(degraded, 30.0, 130.0)
+    noise = torch.randn(1, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    d_el, d_az = delta(query, ref)
+    assert residual(degraded, ref, query, d_el, d_az, noise) > 20 * residual(oracle, ref, query, d_el, d_az, noise)
+    assert residual(degraded, ref, ref, torch.zeros(1), torch.zeros(1), noise) < 1e-6
+    cond = degraded.encode(ref.image[None], [ref.meta])
+    far = degraded.generate(cond, torch.zeros(1), torch.tensor([math.pi]), torch.zeros(1)).images
+    exact = oracle.generate(oracle.encode(ref.image[None], [ref.meta]), torch.zeros(1), torch.tensor([math.pi]), torch.zeros(1)).images
+    assert float((far - exact).abs().mean()) > 0.01  # generated views are degraded too
+    assert degraded.identity()["degradation"] == 1.0 and "degradation" not in oracle.identity()
+
+
+def test_degradation_settings_are_checked():
+    with pytest.raises(ValueError, match="degradation"):
+        OracleBackbone("procedural:1", resolution=8, render_size=32, degradation=-1.0)

@@ -11,3 +11,5 @@ latent_scale: 0.05
 fd_step: 1.0
 fd_step_radius: 0.02
 tol: 0.25
+degradation: 0.0        # > 0: simulated generation error growing with the viewpoint change (a simulation; see the module)
+degradation_blur: 2.0

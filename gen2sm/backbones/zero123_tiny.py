@@ -1,0 +1,162 @@
+r"""gen2sm's own small Zero123-style model: pixel space, ray maps and camera FiLM, v-prediction.
+
+What it is (the model card of the shipped weights is ``gen2sm/assets/zero123_tiny/README.md``):
+
+* **pixel space**: the "latent" is the image itself, ``2 x - 1`` at ``32 × 32`` (no VAE, scale 1);
+  the condition image enters as ``c_concat`` in the same form;
+* **no CLIP and no cross-attention**: the camera reaches the UNet through the pathways of
+  :mod:`gen2sm.backbones.pathways` — Plücker ray maps concatenated to the input (so the input is
+  ``[x_t (3), condition (3), rays (6)]`` = 12 channels) and FiLM of every ResNet block from Zero123's
+  4-d camera vector (``class_embed_type="projection"``);
+* **schedule**: Stable Diffusion's scaled-linear betas rescaled to zero terminal SNR
+  (diffusers ``rescale_betas_zero_snr=True``), **v-prediction**; DDIM sampling with "trailing"
+  timesteps. ``t = 400`` (the score's timestep) has ``ᾱ ≈ 0.39`` here against 0.42 for Zero123.
+
+It is a diffusers-format folder (``unet/``, ``scheduler/``, ``gen2sm.json``) that
+:meth:`gen2sm.backbones.zero123.Zero123Backbone.from_pretrained` loads by the same code path as the
+real models; the folder's ``gen2sm.json`` declares ``"latent": "pixel"`` and the pathways.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, WARP_CHANNELS
+
+__all__ = [
+    "TINY_UNET_CONFIG",
+    "TINY_SCHEDULER_CONFIG",
+    "TINY_PROVENANCE",
+    "build_tiny_unet",
+    "tiny_scheduler",
+    "save_tiny",
+    "shipped_path",
+    "load_tiny",
+]
+
+#: the UNet of the shipped model (diffusers ``UNet2DConditionModel`` keyword arguments)
+TINY_UNET_CONFIG: dict[str, Any] = {
+    "sample_size": 32,
+    "in_channels": 3 + 3 + RAY_CHANNELS + WARP_CHANNELS,
+    "out_channels": 3,
+    "block_out_channels": [64, 128, 256],
+    "layers_per_block": 1,
+    "down_block_types": ["DownBlock2D", "DownBlock2D", "AttnDownBlock2D"],
+    "up_block_types": ["AttnUpBlock2D", "UpBlock2D", "UpBlock2D"],
+    "mid_block_type": "UNetMidBlock2D",
+    "class_embed_type": "projection",
+    "projection_class_embeddings_input_dim": 4,
+    "resnet_time_scale_shift": "scale_shift",
+    "attention_head_dim": 32,
+    "norm_num_groups": 32,
+    "cross_attention_dim": 32,  # unused: no cross-attention block
+}
+
+#: the noise schedule and sampler (diffusers ``DDIMScheduler`` keyword arguments)
+TINY_SCHEDULER_CONFIG: dict[str, Any] = {
+    "num_train_timesteps": 1000,
+    "beta_start": 0.00085,
+    "beta_end": 0.012,
+    "beta_schedule": "scaled_linear",
+    "rescale_betas_zero_snr": True,
+    "prediction_type": "v_prediction",
+    "timestep_spacing": "trailing",
+    "clip_sample": False,
+    "set_alpha_to_one": False,
+    "steps_offset": 0,
+}
+
+#: what ``gen2sm.json`` of a tiny-model folder declares
+TINY_PROVENANCE: dict[str, Any] = {
+    "architecture": "zero123_tiny",
+    "latent": "pixel",
+    "image_encoder": None,
+    "pathways": ["camera_rays", "camera_warp", "camera_film"],
+    "ray_fov": RAY_FOV,
+    "prediction_type": "v_prediction",
+    "license": "Apache-2.0 (gen2sm tiny model, trained on gen2sm's procedural renders)",
+}
+
+
+def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, **overrides: Any) -> Any:
+    """A seeded, randomly initialised tiny UNet (:data:`TINY_UNET_CONFIG` updated by ``overrides``)."""
+    from diffusers import UNet2DConditionModel
+
+    cfg = {**TINY_UNET_CONFIG, **overrides}
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        unet = UNet2DConditionModel(**cfg)
+    return unet.to(dtype)
+
+
+def tiny_scheduler(config: dict[str, Any] | None = None) -> Any:
+    """A fresh DDIM scheduler of the tiny model (:data:`TINY_SCHEDULER_CONFIG` by default)."""
+    from diffusers import DDIMScheduler
+
+    cfg = dict(TINY_SCHEDULER_CONFIG if config is None else config)
+    cfg.pop("_class_name", None)
+    cfg.pop("_diffusers_version", None)
+    return DDIMScheduler(**cfg)
+
+
+def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None) -> Path:
+    """Write a tiny-model folder (``unet/``, ``scheduler/``, ``gen2sm.json``) that the loader reads.
+
+    Args:
+        folder: output folder (created).
+        unet: the trained UNet.
+        info: extra provenance merged into ``gen2sm.json`` (steps, data, measured gap, ...).
+        dtype: storage dtype of the weights (e.g. ``torch.float16`` to halve the size); the loader
+            casts to the dtype it is asked for.
+    """
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    to_save = unet
+    if dtype is not None:
+        import copy
+
+        to_save = copy.deepcopy(unet).to(dtype)
+    to_save.save_pretrained(str(root / "unet"), safe_serialization=True)
+    (root / "scheduler").mkdir(exist_ok=True)
+    (root / "scheduler" / "scheduler_config.json").write_text(
+        json.dumps({"_class_name": "DDIMScheduler", **TINY_SCHEDULER_CONFIG}, indent=1)
+    )
+    (root / "gen2sm.json").write_text(json.dumps({**TINY_PROVENANCE, **(info or {})}, indent=1))
+    return root
+
+
+def shipped_path() -> Path:
+    """The folder of the model shipped inside the package (``gen2sm/assets/zero123_tiny``)."""
+    return Path(__file__).resolve().parent.parent / "assets" / "zero123_tiny"
+
+
+def load_tiny(
+    path: str | os.PathLike | None = None,
+    dtype: torch.dtype | str = torch.float32,
+    device: torch.device | str = "cpu",
+    **kwargs: Any,
+) -> Any:
+    """Load a tiny-model folder (default: the shipped model) as a :class:`Zero123Backbone`.
+
+    Raises:
+        ValueError: the folder is missing (e.g. a source checkout without the shipped weights) or
+            is not a pixel-space pathway model.
+    """
+    from gen2sm.backbones.zero123 import Zero123Backbone
+
+    folder = shipped_path() if path is None else Path(path)
+    if not (folder / "unet" / "config.json").is_file():
+        raise ValueError(
+            f"no tiny model in '{folder}'"
+            + (" (the shipped weights are missing from this installation; reinstall gen2sm)" if path is None else "")
+            + "; train one with `gen2sm train configs/train/zero123_tiny.yaml`"
+        )
+    model = Zero123Backbone.from_pretrained(folder, dtype=dtype, device=device, **kwargs)
+    if not model.pixel:
+        raise ValueError(f"'{folder}' is not a pixel-space pathway model (its gen2sm.json lacks \"latent\": \"pixel\")")
+    return model

@@ -1,0 +1,164 @@
+r"""``gen2sm demo``: the whole pipeline with the shipped small model on a shipped example pair.
+
+The example pair (``gen2sm/assets/demo/reference.png`` and ``query.png``) are 128-px renders of one
+of the shipped model's training objects from two viewpoints it never saw in training — the
+**training objects' unseen views** track (a) of ``benchmarks/accuracy.py`` — about 12° apart: the
+shipped model is weak (its model card), so the demo shows a small viewpoint change, where it finds
+the pose; at large changes it is at chance (the benchmark table in the README). The PNGs carry their
+true camera poses (``gen2sm.data.synthetic.save_render``), so the demo knows the answer. It runs the
+``demo`` preset (the shipped ``zero123_tiny`` backbone, two-side score with 8 intermediate views,
+the official grid) on the CPU — the search starts at the query's elevation from its metadata, as the
+official code starts from an elevation estimate — prints the estimate and its rotation error, and
+writes ``demo.png`` (reference, query, the intermediate views generated from the reference, the same
+views generated from the query at the estimated pose, and the score over azimuth) and
+``result.json`` to the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["run_demo", "DEMO_PAIR", "demo_assets", "render_demo_assets"]
+
+#: the shipped example: object, reference and query camera viewpoints (elevation°, azimuth°, radius)
+DEMO_PAIR: dict[str, Any] = {
+    "object": "procedural:1",
+    "reference": (16.0, 17.6, 1.8),
+    "query": (10.1, 7.3, 1.8),
+    "render_size": 128,
+    "track": "(a) training objects' unseen views; a small viewpoint change (about 12 degrees)",
+}
+
+
+def demo_assets() -> Path:
+    """Folder of the shipped example pair."""
+    return Path(__file__).resolve().parent / "assets" / "demo"
+
+
+def render_demo_assets(folder: str | os.PathLike | None = None) -> Path:
+    """Render the example pair of :data:`DEMO_PAIR` into ``folder`` (default: the shipped one)."""
+    from gen2sm.data.synthetic import Renderer, load_mesh, save_render
+
+    out = demo_assets() if folder is None else Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    with Renderer(load_mesh(DEMO_PAIR["object"]), size=DEMO_PAIR["render_size"]) as r:
+        save_render(r.render(*DEMO_PAIR["reference"]), out / "reference.png")
+        save_render(r.render(*DEMO_PAIR["query"]), out / "query.png")
+    return out
+
+
+def _truth(reference: Any, query: Any) -> torch.Tensor:
+    """Ground-truth reference → query camera rotation from the poses in the PNG metadata."""
+    Rr = torch.tensor(reference.meta["pose"], dtype=torch.float64)[:3, :3]
+    Rq = torch.tensor(query.meta["pose"], dtype=torch.float64)[:3, :3]
+    return Rq @ Rr.T
+
+
+def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, overrides: list[str] | None = None) -> dict:
+    """Run the demo (module docstring); returns the result dict also written to ``out/result.json``."""
+    from gen2sm import geometry
+    from gen2sm.estimator import Gen2SM
+    from gen2sm.images import load_view
+
+    start = time.perf_counter()
+    torch.manual_seed(0)
+    assets = demo_assets()
+    if not (assets / "reference.png").is_file():
+        raise ValueError(f"the demo images are missing from {assets}; reinstall gen2sm")
+    reference = load_view(assets / "reference.png")
+    query = load_view(assets / "query.png")
+    query = query.with_elevation(query.meta["looked_at_viewpoint"]["elevation"])  # the grid's starting elevation
+    ref_el = reference.meta["looked_at_viewpoint"]["elevation"]
+    est = Gen2SM.from_config("demo", [f"progress={bool(progress)}", *(overrides or [])])
+    state = est.prepare_reference(reference, elevation=ref_el)
+    pose = est.estimate(state, query)
+    truth = _truth(reference, query)
+    error = float(geometry.rotation_error(pose.rotation, truth))
+    q_true = query.meta["looked_at_viewpoint"]
+    true_az = float((q_true["azimuth"] - reference.meta["looked_at_viewpoint"]["azimuth"]) % 360.0)
+    estimate_seconds = time.perf_counter() - start
+    result = {
+        "reference": "reference.png", "query": "query.png", "pair": {k: list(v) if isinstance(v, tuple) else v for k, v in DEMO_PAIR.items()},
+        "estimate": {"elevation": pose.elevation, "azimuth": pose.azimuth},
+        "truth": {"elevation": float(q_true["elevation"]), "azimuth": true_az},
+        "rotation_error_deg": error, "rows": pose.rows, "seconds": round(estimate_seconds, 1),
+    }
+    print(f"query viewpoint estimate: elevation {pose.elevation:6.1f}°, azimuth {pose.azimuth:6.1f}° (relative to the reference)")
+    print(f"truth:                    elevation {q_true['elevation']:6.1f}°, azimuth {true_az:6.1f}°")
+    print(f"rotation error {error:.1f}° ({pose.rows} denoiser rows, {estimate_seconds:.0f} s)")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = _figure(est, state, query, pose, true_az, out / "demo.png")
+    result["figure"] = str(figure.name)
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    print(f"figure: {figure}  (total {time.perf_counter() - start:.0f} s)")
+    return result
+
+
+def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: Path) -> Path:
+    """Reference, query, intermediate views from both sides, and the score over azimuth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    backbone, score = est.backbone, est.score
+    views = state.tensors["views.image"].float() / 255.0
+    v_el = torch.tensor(state.info["views"]["elevation"])
+    v_az = torch.tensor(state.info["views"]["azimuth"])
+    n = views.shape[0]
+    with torch.no_grad():  # the same intermediate viewpoints, generated from the query at the estimate
+        q_cond = backbone.encode(query.image[None].to(backbone.device), [query.meta])
+        from_query = backbone.generate(
+            q_cond.select(torch.zeros(n, dtype=torch.int64)),
+            torch.deg2rad(v_el - pose.elevation).float(), torch.deg2rad(v_az - pose.azimuth).float(), torch.zeros(n),
+            cond_elevation=torch.full((n,), float(torch.deg2rad(torch.tensor(pose.elevation)))),
+            steps=25, guidance=3.0, eta=1.0, generator=torch.Generator().manual_seed(0),
+        ).images
+    objective = score.objective(backbone, state, query)
+    azimuths = torch.arange(0.0, 360.0, 10.0, dtype=torch.float64)
+    with torch.no_grad():
+        curve = objective(torch.full_like(azimuths, pose.elevation), azimuths).numpy()
+
+    cols = min(n, 8)
+    rows_per_side = int(np.ceil(n / cols))
+    fig = plt.figure(figsize=(2 + 1.3 * cols, 3.2 + 2.6 * rows_per_side))
+    grid = fig.add_gridspec(2 + 2 * rows_per_side, cols, height_ratios=[2.2, 1.6] + [1.0] * (2 * rows_per_side))
+    ax = fig.add_subplot(grid[0, : cols // 4 or 1])
+    ax.imshow(state.reference.image.permute(1, 2, 0).numpy())
+    ax.set_title("reference", fontsize=9)
+    ax.axis("off")
+    ax = fig.add_subplot(grid[0, cols // 4 or 1 : 2 * (cols // 4 or 1)])
+    ax.imshow(query.image.permute(1, 2, 0).numpy())
+    ax.set_title("query", fontsize=9)
+    ax.axis("off")
+    ax = fig.add_subplot(grid[0, 2 * (cols // 4 or 1) :])
+    ax.plot(azimuths.numpy(), curve, "-o", ms=3)
+    ax.axvline(true_az, color="g", ls="--", label=f"truth {true_az:.0f}°")
+    ax.axvline(pose.azimuth % 360.0, color="r", ls=":", label=f"estimate {pose.azimuth % 360.0:.0f}°")
+    ax.set_xlabel(f"candidate azimuth (elevation {pose.elevation:.0f}°)")
+    ax.set_ylabel("two-side loss")
+    ax.legend(fontsize=8)
+    for side, (title, imgs) in enumerate((("generated from the reference", views), ("generated from the query at the estimate", from_query))):
+        for i in range(n):
+            r, c = divmod(i, cols)
+            a = fig.add_subplot(grid[2 + side * rows_per_side + r, c])
+            a.imshow(imgs[i].clamp(0, 1).permute(1, 2, 0).numpy(), interpolation="nearest")
+            a.set_xticks([])
+            a.set_yticks([])
+            if c == 0 and r == 0:
+                a.set_ylabel(title, fontsize=7, rotation=0, ha="left", va="bottom", labelpad=0)
+                a.yaxis.set_label_coords(0.0, 1.05)
+            a.set_title(f"{float(v_el[i]):.0f}°/{float(v_az[i]):.0f}°", fontsize=6)
+    fig.suptitle("gen2sm demo: intermediate views (elevation/azimuth) from both sides, and the score over azimuth", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,151 @@
+r"""E2VG-style generate-and-match: generate the reference at each candidate, compare with the query.
+
+For a candidate query viewpoint :math:`(\theta_q, \phi_q)` the backbone generates the reference seen
+from the candidate (delta :math:`(\theta_q - \theta_r, \phi_q, \Delta r)`), and the loss is the mean
+squared difference between the generated view and the query in the backbone's target space
+(``encode_target``: pixels for pixel-space models, latents for the Zero123 family). Every candidate
+starts from the **same** sampler noise with a deterministic DDIM (``eta = 0``), so loss differences
+come from the candidate alone (common random numbers, as in the denoiser scores).
+
+This is the family of methods the paper compares against (E2VG generates many views and matches
+features); it spends ``steps × (2 if guidance != 1 else 1)`` denoiser rows per candidate, so it can
+be compared with the two-side and one-side scores at equal rows (``benchmarks/accuracy.py``). It is
+**not differentiable** in the pose (the gradient would pass through the whole sampler), so pair it
+with ``search=grid`` or CMA-ES, never SGD refinement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from gen2sm._checks import as_float_tensor, check_elevation, check_finite
+from gen2sm.backbones.base import Condition, NovelViewBackbone
+from gen2sm.images import View
+from gen2sm.scores.base import DenoisingScore, Objective, ReferenceState, Terms, _class_path
+
+__all__ = ["GenerateMatchScore", "GenerateMatchObjective"]
+
+
+class GenerateMatchScore(DenoisingScore):
+    """Generate-and-match score (see the module docstring).
+
+    Args:
+        steps: DDIM steps per generated candidate view.
+        guidance: classifier-free guidance of the generation (1: conditional branch only).
+        batch_size: candidates generated per sampler batch.
+        reference_input: ``"generation"`` or ``"score"`` framing of the reference fed to the model.
+        seed: seed of the shared starting noise and of the query's target encoding.
+        timestep_range: accepted so that presets can set it for every score; unused (generation
+            runs the whole sampler).
+    """
+
+    def __init__(
+        self,
+        steps: int = 16,
+        guidance: float = 2.0,
+        batch_size: int = 32,
+        reference_input: str = "generation",
+        seed: int = 0,
+        timestep_range: Sequence[float] = (0.4, 0.43),
+    ) -> None:
+        super().__init__(n_samples=1, n_samples_refine=1, reference_input=reference_input, seed=seed, timestep_range=timestep_range)
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        if not guidance >= 1.0:
+            raise ValueError(f"guidance must be >= 1, got {guidance}")
+        self.steps, self.guidance, self.batch_size = int(steps), float(guidance), int(batch_size)
+
+    def config(self) -> dict:
+        return {"steps": self.steps, "guidance": self.guidance, "reference_input": self.reference_input, "seed": self.seed}
+
+    @property
+    def rows_per_candidate(self) -> int:
+        """Denoiser rows one candidate costs."""
+        return self.steps * (1 if self.guidance == 1.0 else 2)
+
+    def prepare_reference(
+        self, backbone: NovelViewBackbone, view: View, elevation: float, progress: bool = False
+    ) -> ReferenceState:
+        """Encode the reference as a condition; ``tensors`` holds ``reference.cond.*``."""
+        self.check_backbone(backbone)
+        check_elevation(elevation, "reference elevation")
+        with torch.no_grad():
+            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
+        return ReferenceState(
+            reference=view.with_elevation(float(elevation)),
+            elevation=float(elevation),
+            score=_class_path(self),
+            backbone=backbone.identity(),
+            tensors=cond.state_tensors("reference.cond."),
+            info={"config": self.config()},
+        )
+
+    def objective(
+        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
+    ) -> GenerateMatchObjective:
+        """The generate-and-match objective of ``query`` against ``state``."""
+        self.check_backbone(backbone)
+        state.check(backbone, self)
+        device = backbone.device
+        with torch.no_grad():
+            q_x0 = backbone.encode_target(query.image[None].to(device), self.generator(2), [query.meta]).float()
+        ref_cond = Condition.from_state(state.tensors, "reference.cond.").to(device)
+        noise = torch.randn((1, *backbone.capabilities.latent_shape), generator=self.generator(100), dtype=torch.float32)
+        return GenerateMatchObjective(self, backbone, ref_cond, state.elevation, q_x0, noise, state.reference.meta)
+
+
+class GenerateMatchObjective(Objective):
+    """Loss of candidates = MSE between the view generated at the candidate and the query (one term)."""
+
+    n_terms = 1
+
+    def __init__(
+        self,
+        score: GenerateMatchScore,
+        backbone: NovelViewBackbone,
+        reference_cond: Condition,
+        reference_elevation: float,
+        query_x0: torch.Tensor,
+        noise: torch.Tensor,
+        reference_meta: dict[str, Any],
+    ) -> None:
+        self.score, self.backbone, self.reference_cond = score, backbone, reference_cond
+        self.reference_elevation = float(reference_elevation)
+        self.query_x0, self.noise, self.reference_meta = query_x0, noise, reference_meta
+        self.rows = 0
+
+    def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
+        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
+        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
+        if el.shape != az.shape or el.numel() == 0:
+            raise ValueError(f"elevation and azimuth must be non-empty and of the same length, got {el.numel()} and {az.numel()}")
+        if el.requires_grad or az.requires_grad:
+            raise ValueError("the generate-and-match score is not differentiable in the pose; use search=grid (or CMA-ES)")
+        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
+        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
+            check_finite(x, name)
+        k = el.numel()
+        dev = self.backbone.device
+        s = self.score
+        with torch.no_grad():
+            out = self.backbone.generate(
+                self.reference_cond.select(torch.zeros(k, dtype=torch.int64)),
+                torch.deg2rad(el - self.reference_elevation).float().to(dev),
+                torch.deg2rad(az).float().to(dev),
+                dr.float().to(dev),
+                cond_elevation=torch.full((k,), float(torch.deg2rad(torch.tensor(self.reference_elevation))), device=dev),
+                steps=s.steps, guidance=s.guidance, eta=0.0, batch_size=s.batch_size,
+                initial_noise=self.noise.expand(k, *self.noise.shape[1:]).contiguous(),
+                generator=s.generator(100),
+            )
+            x = self.backbone.encode_target(out.images.to(dev), s.generator(3), out.meta).float()
+        self.rows += k * s.rows_per_candidate
+        return (x - self.query_x0).pow(2).flatten(1).mean(1).double().cpu()
+
+    def value_and_grad(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None):
+        raise ValueError("the generate-and-match score is not differentiable in the pose; use search=grid (or CMA-ES)")

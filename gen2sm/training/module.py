@@ -1,0 +1,155 @@
+r"""The Lightning module that trains gen2sm's small Zero123-style model.
+
+One training step (all through the inference code path's :func:`gen2sm.backbones.pathways.unet_input`
+and :func:`gen2sm.backbones.zero123.camera_embedding`):
+
+1. a batch of (condition, target) pairs of one object and their camera delta (:class:`PairBatch`);
+2. ``x0 = 2 target - 1``, ``c_concat = 2 condition - 1`` (pixel space);
+3. ``t``: with probability ``focus_fraction`` uniform in ``t_focus`` (around the score's timesteps
+   400–422), otherwise uniform in ``[0, 999]``; ``x_t = √ᾱ x0 + √(1-ᾱ) ε``;
+4. with probability ``p_uncond`` the condition image, ray maps and camera label are zeroed (the
+   classifier-free-guidance branch);
+5. the loss is the MSE of the predicted ``v = √ᾱ ε - √(1-ᾱ) x0``.
+
+An exponential moving average of the weights (``ema``) is what diagnostics use and what is exported.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import lightning as L
+import torch
+
+from gen2sm.backbones.pathways import RAY_FOV, unet_input
+from gen2sm.backbones.zero123 import Zero123Backbone, camera_embedding
+from gen2sm.backbones.zero123_tiny import TINY_PROVENANCE, TINY_SCHEDULER_CONFIG, build_tiny_unet, tiny_scheduler
+from gen2sm.training.data import PairBatch
+
+__all__ = ["NovelViewModule", "warm_start"]
+
+
+def warm_start(unet: torch.nn.Module, folder: str) -> list[str]:
+    """Copy the weights of the model in ``folder`` into ``unet`` (see ``NovelViewModule(init_from=...)``).
+
+    Returns:
+        The names of the parameters that could not be copied (left as initialised).
+    """
+    from pathlib import Path
+
+    from safetensors.torch import load_file
+
+    path = Path(folder) / "unet" / "diffusion_pytorch_model.safetensors"
+    if not path.is_file():
+        raise ValueError(f"init_from: no {path}")
+    src = load_file(str(path))
+    skipped = []
+    with torch.no_grad():
+        for name, p in unet.state_dict().items():
+            w = src.get(name)
+            if w is None:
+                skipped.append(name)
+            elif w.shape == p.shape:
+                p.copy_(w.to(p.dtype))
+            elif name == "conv_in.weight" and w.shape[0] == p.shape[0] and w.shape[1] < p.shape[1] and w.shape[2:] == p.shape[2:]:
+                p.zero_()
+                p[:, : w.shape[1]].copy_(w.to(p.dtype))
+            else:
+                skipped.append(name)
+    return skipped
+
+
+class NovelViewModule(L.LightningModule):
+    """Trains a pixel-space pathway UNet (:mod:`gen2sm.backbones.zero123_tiny`).
+
+    Args:
+        unet_overrides: changes to :data:`~gen2sm.backbones.zero123_tiny.TINY_UNET_CONFIG`.
+        lr: AdamW learning rate after warm-up.
+        warmup_steps: linear warm-up steps.
+        weight_decay: AdamW weight decay.
+        ema_decay: decay of the weight average (ramped up as ``min(decay, (1 + n) / (10 + n))``).
+        p_uncond: probability of an unconditional row.
+        t_focus: ``(lo, hi)`` timesteps of the focused draws.
+        focus_fraction: fraction of focused timestep draws.
+        seed: initialisation seed.
+        init_from: optional model folder (``unet/``) to start from: every parameter of the same name
+            and shape is copied; an input convolution with fewer input channels fills the first ones
+            (new pathway channels start at zero, so the warm start computes what it computed before).
+    """
+
+    def __init__(
+        self,
+        unet_overrides: dict[str, Any] | None = None,
+        lr: float = 3e-4,
+        warmup_steps: int = 200,
+        weight_decay: float = 0.0,
+        ema_decay: float = 0.999,
+        p_uncond: float = 0.1,
+        t_focus: tuple[int, int] = (300, 500),
+        focus_fraction: float = 0.5,
+        seed: int = 0,
+        init_from: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.pathways = tuple(TINY_PROVENANCE["pathways"])
+        self.unet = build_tiny_unet(seed, **(unet_overrides or {}))
+        if init_from:
+            warm_start(self.unet, init_from)
+        self.ema = copy.deepcopy(self.unet).requires_grad_(False).eval()
+        self.register_buffer("alphas_cumprod", tiny_scheduler().alphas_cumprod.float(), persistent=False)
+        self._gen = torch.Generator().manual_seed(seed + 1)
+
+    # -- training ----------------------------------------------------------------------------------
+    def _timesteps(self, n: int) -> torch.Tensor:
+        lo, hi = self.hparams.t_focus
+        focus = torch.randint(int(lo), int(hi) + 1, (n,), generator=self._gen)
+        uniform = torch.randint(0, self.alphas_cumprod.numel(), (n,), generator=self._gen)
+        pick = torch.rand(n, generator=self._gen) < self.hparams.focus_fraction
+        return torch.where(pick, focus, uniform)
+
+    def loss(self, batch: PairBatch, unet: torch.nn.Module | None = None) -> torch.Tensor:
+        """The v-prediction loss of a batch (``unet`` defaults to the trained one)."""
+        unet = self.unet if unet is None else unet
+        dev = self.alphas_cumprod.device
+        x0 = 2.0 * batch.target.to(dev) - 1.0
+        concat = 2.0 * batch.condition.to(dev) - 1.0
+        n = x0.shape[0]
+        t = self._timesteps(n).to(dev)
+        noise = torch.randn(x0.shape, generator=self._gen).to(dev)
+        ab = self.alphas_cumprod[t].view(-1, 1, 1, 1)
+        x_t = ab.sqrt() * x0 + (1.0 - ab).sqrt() * noise
+        v = ab.sqrt() * noise - (1.0 - ab).sqrt() * x0
+        uncond = (torch.rand(n, generator=self._gen) < self.hparams.p_uncond).to(dev)
+        emb = camera_embedding(batch.d_elevation.to(dev), batch.d_azimuth.to(dev), batch.d_radius.to(dev))
+        inp, labels = unet_input(x_t, concat, emb, self.pathways, RAY_FOV, uncond, batch.cond_elevation.to(dev))
+        out = unet(inp, t, encoder_hidden_states=None, class_labels=labels).sample
+        return (out.float() - v).pow(2).mean()
+
+    def training_step(self, batch: PairBatch, batch_idx: int) -> torch.Tensor:
+        loss = self.loss(batch)
+        self.log("train/loss", loss, prog_bar=True, on_step=True, batch_size=batch.target.shape[0])
+        return loss
+
+    def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
+        n = self.global_step
+        decay = min(self.hparams.ema_decay, (1.0 + n) / (10.0 + n))
+        with torch.no_grad():
+            for e, p in zip(self.ema.parameters(), self.unet.parameters()):
+                e.lerp_(p.detach(), 1.0 - decay)
+
+    def configure_optimizers(self) -> Any:
+        opt = torch.optim.AdamW(self.unet.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay)
+        warm = max(1, int(self.hparams.warmup_steps))
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / warm))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # -- inference ---------------------------------------------------------------------------------
+    def backbone(self, ema: bool = True) -> Zero123Backbone:
+        """A :class:`Zero123Backbone` around a float32 copy of the (EMA) weights, for diagnostics."""
+        unet = copy.deepcopy(self.ema if ema else self.unet).float().eval()
+        return Zero123Backbone(
+            unet, None, None, None, pathways=self.pathways, scheduler_config=TINY_SCHEDULER_CONFIG,
+            info={"source": f"training step {self.global_step}", "license": TINY_PROVENANCE["license"]},
+        )

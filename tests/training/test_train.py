@@ -1,0 +1,85 @@
+"""Training gen2sm's small model: view banks, pairs, the Lightning run, resuming, the export."""
+
+import json
+
+import pytest
+import torch
+
+pytest.importorskip("pyrender")
+
+from gen2sm.backbones.zero123_tiny import load_tiny  # noqa: E402
+from gen2sm.training.data import PairSampler, ViewBank, render_view_bank  # noqa: E402
+from gen2sm.training.train import load_config, main  # noqa: E402
+
+CONFIG = "configs/train/zero123_tiny.yaml"
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return render_view_bank(["procedural:0", "procedural:1"], 5, seed=3, progress=False)
+
+
+def test_bank_holds_prepared_views_and_round_trips(bank, tmp_path):
+    assert len(bank) == 10 and bank.images.shape == (10, 3, 32, 32) and bank.images.dtype == torch.float16
+    assert bank.objects == ["procedural:0", "procedural:1"] and bank.object_index.tolist() == [0] * 5 + [1] * 5
+    assert float(bank.elevation.min()) >= -6.0 and float(bank.elevation.max()) <= 86.0
+    # generation framing is the 220/256 thumbnail: more white border than the score framing
+    assert float(bank.generation_images.float().mean()) > float(bank.images.float().mean())
+    path = bank.save(tmp_path / "b.safetensors")
+    back = ViewBank.load(path)
+    assert back.objects == bank.objects and torch.equal(back.images, bank.images) and torch.equal(back.azimuth, bank.azimuth)
+    sub = bank.subset([1])
+    assert sub.objects == ["procedural:1"] and len(sub) == 5 and sub.object_index.tolist() == [0] * 5
+    again = render_view_bank(["procedural:0"], 5, seed=3, progress=False)
+    assert torch.equal(again.images, bank.images[:5])  # deterministic
+
+
+def test_pairs_are_two_views_of_one_object_with_their_delta(bank):
+    s = PairSampler(bank, generation_framing=0.0, seed=0)
+    b = s.sample(32)
+    assert torch.equal(bank.object_index[b.cond_index], bank.object_index[b.target_index])
+    assert bool((b.cond_index != b.target_index).all())
+    torch.testing.assert_close(b.d_azimuth, torch.deg2rad(bank.azimuth[b.target_index] - bank.azimuth[b.cond_index]))
+    torch.testing.assert_close(b.condition, bank.images[b.cond_index].float())
+    s.set_object_weights(torch.tensor([0.0, 1.0]).numpy())
+    assert set(bank.object_index[s.sample(16).cond_index].tolist()) == {1}
+    with pytest.raises(ValueError, match="weights"):
+        s.set_object_weights(torch.zeros(2).numpy())
+
+
+def _overrides(tmp_path, steps):
+    return [
+        f"run_dir={tmp_path / 'run'}", f"data.cache={tmp_path / 'banks'}", f"output={tmp_path / 'out'}",
+        "data.core.objects=2", "data.core.views=6", "data.core_heldout.objects=2", "data.core_heldout.views=3",
+        "data.wide.objects=2", "data.wide.views=3", "data.heldout_objects.objects=2", "data.heldout_objects.views=3",
+        "curriculum.diagnose_every=2", "curriculum.stage1_min_steps=2", "curriculum.stage1_max_steps=4",
+        "curriculum.diagnose_pairs=4", "curriculum.timesteps=[400]", f"trainer.max_steps={steps}", "optim.batch_size=4",
+        "trainer.checkpoint_every=3", "model.block_out_channels=[8,16,16]", "model.norm_num_groups=8", "model.attention_head_dim=8",
+    ]
+
+
+@pytest.mark.slow
+def test_training_runs_resumes_and_exports_a_loadable_model(tmp_path):
+    out = main(CONFIG, _overrides(tmp_path, 6))
+    run = tmp_path / "run"
+    diag = [json.loads(line) for line in (run / "diagnostics.jsonl").read_text().splitlines()]
+    assert [d["step"] for d in diag[:3]] == [2, 4, 6] and diag[-1]["stage"] == 2  # switched at step 4
+    assert "gap" in diag[0]["core_heldout"] and (run / "samples" / "step000002.png").is_file()
+    model = load_tiny(out)
+    info = json.loads((out / "gen2sm.json").read_text())
+    assert info["training"]["steps"] == 6 and info["latent"] == "pixel" and (out / "training.png").is_file()
+    assert model.capabilities.latent_shape == (3, 32, 32)
+    main(CONFIG, _overrides(tmp_path, 9))  # resumes from step 6, not from scratch
+    info = json.loads((out / "gen2sm.json").read_text())
+    steps = [json.loads(line)["step"] for line in (run / "diagnostics.jsonl").read_text().splitlines()]
+    assert info["training"]["steps"] == 9 and 2 not in steps[len(diag):] and 8 in steps
+
+
+def test_config_errors_are_clear(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_config(tmp_path / "none.yaml")
+    with pytest.raises(ValueError, match="unknown training config key"):
+        load_config(CONFIG, ["optim.lrr=1"])
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        load_config(CONFIG, ["optim.lr"])
+    assert load_config(CONFIG, ["model.block_out_channels=[8,16,16]"]).model.block_out_channels == [8, 16, 16]
