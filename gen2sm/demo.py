@@ -129,8 +129,8 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
 
     cols = min(n, 8)
     rows_per_side = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(2 + 1.3 * cols, 3.2 + 2.6 * rows_per_side))
-    grid = fig.add_gridspec(2 + 2 * rows_per_side, cols, height_ratios=[2.2, 1.6] + [1.0] * (2 * rows_per_side))
+    fig = plt.figure(figsize=(2 + 1.3 * cols, 3.0 + 2.8 * rows_per_side))
+    grid = fig.add_gridspec(1 + 2 * rows_per_side, cols, height_ratios=[2.2] + [1.0] * (2 * rows_per_side))
     ax = fig.add_subplot(grid[0, : cols // 4 or 1])
     ax.imshow(state.reference.image.permute(1, 2, 0).numpy())
     ax.set_title("reference", fontsize=9)
@@ -149,7 +149,7 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
     for side, (title, imgs) in enumerate((("generated from the reference", views), ("generated from the query at the estimate", from_query))):
         for i in range(n):
             r, c = divmod(i, cols)
-            a = fig.add_subplot(grid[2 + side * rows_per_side + r, c])
+            a = fig.add_subplot(grid[1 + side * rows_per_side + r, c])
             a.imshow(imgs[i].clamp(0, 1).permute(1, 2, 0).numpy(), interpolation="nearest")
             a.set_xticks([])
             a.set_yticks([])
