@@ -43,16 +43,15 @@ def sample_grid(backbone: Any, bank: Any, cond_index: torch.Tensor, target_index
 
 
 def _read_metrics(run_dir: Path) -> tuple[list[int], list[float]]:
-    steps, losses = [], []
-    f = run_dir / "logs" / "version_0" / "metrics.csv"
-    if not f.is_file():
-        return steps, losses
-    with open(f) as fh:
-        for row in csv.DictReader(fh):
-            if row.get("train/loss"):
-                steps.append(int(row["step"]))
-                losses.append(float(row["train/loss"]))
-    return steps, losses
+    """The logged losses of every session of a run (``logs/version_*/metrics.csv``), by step."""
+    by_step: dict[int, float] = {}
+    for f in sorted((run_dir / "logs").glob("version_*/metrics.csv")):
+        with open(f) as fh:
+            for row in csv.DictReader(fh):
+                if row.get("train/loss"):
+                    by_step[int(row["step"])] = float(row["train/loss"])
+    steps = sorted(by_step)
+    return steps, [by_step[s] for s in steps]
 
 
 def loss_curve(run_dir: str | os.PathLike, path: str | os.PathLike) -> Path | None:

@@ -239,7 +239,7 @@ def main(config: str | os.PathLike, overrides: list[str] | None = None) -> Path:
     trainer = L.Trainer(
         accelerator=str(t.get("accelerator", "cpu")), devices=1, precision=str(t.precision), max_steps=int(t.max_steps),
         max_time=str(t.max_time) if t.get("max_time") else None, log_every_n_steps=int(t.log_every_n_steps),
-        logger=CSVLogger(str(run_dir), name="logs", version=0), callbacks=[curriculum, ckpt],
+        logger=CSVLogger(str(run_dir), name="logs"), callbacks=[curriculum, ckpt],  # a new version per session: resuming keeps the old logs
         enable_checkpointing=True, enable_model_summary=False, num_sanity_val_steps=0,
         limit_val_batches=0, enable_progress_bar=bool(t.get("progress_bar", True)),
     )

@@ -83,3 +83,14 @@ def test_config_errors_are_clear(tmp_path):
     with pytest.raises(ValueError, match="KEY=VALUE"):
         load_config(CONFIG, ["optim.lr"])
     assert load_config(CONFIG, ["model.block_out_channels=[8,16,16]"]).model.block_out_channels == [8, 16, 16]
+
+
+def test_loss_curve_reads_every_session(tmp_path):
+    from gen2sm.training.report import _read_metrics, loss_curve
+
+    for v, rows in ((0, [(9, 0.5), (19, 0.4)]), (1, [(29, 0.3)])):
+        d = tmp_path / "logs" / f"version_{v}"
+        d.mkdir(parents=True)
+        (d / "metrics.csv").write_text("epoch,step,train/loss\n" + "".join(f"0,{s},{x}\n" for s, x in rows))
+    assert _read_metrics(tmp_path) == ([9, 19, 29], [0.5, 0.4, 0.3])
+    assert loss_curve(tmp_path, tmp_path / "c.png").is_file()
