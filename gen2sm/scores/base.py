@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from gen2sm._checks import as_float_tensor, check_finite
+from gen2sm._checks import as_float_tensor, check_elevation, check_finite
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.diffusion import stratified_timesteps
 from gen2sm.images import View
@@ -493,6 +493,24 @@ class DenoisingScore(Score):
         shape = (m, *backbone.capabilities.latent_shape)
         noise = torch.randn(shape, generator=self.generator(100 if purpose == "search" else 101), dtype=torch.float32)
         return noise.to(backbone.device), stratified_timesteps(m, self.timestep_range)
+
+    def encoded_reference(self, backbone: NovelViewBackbone, view: View, elevation: float) -> ReferenceState:
+        """A reference state holding only the reference's encoding (``reference.cond.*``).
+
+        What scores that generate nothing ahead of the query need (one-side, generate-and-match).
+        """
+        self.check_backbone(backbone)
+        check_elevation(elevation, "reference elevation")
+        with torch.no_grad():
+            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
+        return ReferenceState(
+            reference=view.with_elevation(float(elevation)),
+            elevation=float(elevation),
+            score=_class_path(self),
+            backbone=backbone.identity(),
+            tensors=cond.state_tensors("reference.cond."),
+            info={"config": self.config()},
+        )
 
     def reference_image(self, view: View) -> torch.Tensor:
         """The reference image fed to the model, ``(1, 3, S, S)``."""

@@ -21,10 +21,10 @@ from typing import Any
 
 import torch
 
-from gen2sm._checks import as_float_tensor, check_elevation, check_finite
+from gen2sm._checks import as_float_tensor, check_finite
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
-from gen2sm.scores.base import DenoisingScore, Objective, ReferenceState, Terms, _class_path
+from gen2sm.scores.base import DenoisingScore, Objective, ReferenceState, Terms
 
 __all__ = ["GenerateMatchScore", "GenerateMatchObjective"]
 
@@ -72,18 +72,7 @@ class GenerateMatchScore(DenoisingScore):
         self, backbone: NovelViewBackbone, view: View, elevation: float, progress: bool = False
     ) -> ReferenceState:
         """Encode the reference as a condition; ``tensors`` holds ``reference.cond.*``."""
-        self.check_backbone(backbone)
-        check_elevation(elevation, "reference elevation")
-        with torch.no_grad():
-            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
-        return ReferenceState(
-            reference=view.with_elevation(float(elevation)),
-            elevation=float(elevation),
-            score=_class_path(self),
-            backbone=backbone.identity(),
-            tensors=cond.state_tensors("reference.cond."),
-            info={"config": self.config()},
-        )
+        return self.encoded_reference(backbone, view, elevation)
 
     def objective(
         self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"

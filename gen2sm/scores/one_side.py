@@ -14,10 +14,9 @@ from typing import Any
 
 import torch
 
-from gen2sm._checks import check_elevation
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
-from gen2sm.scores.base import DenoiserObjective, DenoisingScore, ReferenceState, RowBlock, _class_path
+from gen2sm.scores.base import DenoiserObjective, DenoisingScore, ReferenceState, RowBlock
 
 __all__ = ["OneSideScore", "OneSideObjective"]
 
@@ -33,18 +32,7 @@ class OneSideScore(DenoisingScore):
         self, backbone: NovelViewBackbone, view: View, elevation: float, progress: bool = False
     ) -> ReferenceState:
         """Encode the reference as a condition; ``tensors`` holds ``reference.cond.*``."""
-        self.check_backbone(backbone)
-        check_elevation(elevation, "reference elevation")
-        with torch.no_grad():
-            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
-        return ReferenceState(
-            reference=view.with_elevation(float(elevation)),
-            elevation=float(elevation),
-            score=_class_path(self),
-            backbone=backbone.identity(),
-            tensors=cond.state_tensors("reference.cond."),
-            info={"config": self.config()},
-        )
+        return self.encoded_reference(backbone, view, elevation)
 
     def objective(
         self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
