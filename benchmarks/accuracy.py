@@ -192,8 +192,8 @@ def main(argv: list[str] | None = None) -> None:
                 key = f"{name}/{method}"
                 all_results[key] = []
                 overrides = ["progress=false", *method_overrides(method, args.n_views, args.samples)]
-                if args.timestep_range and method != "generate_match":
-                    overrides.append(f"score.timestep_range=[{args.timestep_range[0]},{args.timestep_range[1]}]")
+                if args.timestep_range:  # the shared knob (generate-and-match runs the whole sampler and ignores it)
+                    overrides.append(f"timestep_range=[{args.timestep_range[0]},{args.timestep_range[1]}]")
 
                 if strength is None:
                     def estimator(obj: str, overrides=overrides) -> Gen2SM:

@@ -9,7 +9,7 @@ See :class:`Gen2SM` and the README. Conventions (frames, units, signs) are in :m
 
 from gen2sm.estimator import Gen2SM, PoseEstimate
 from gen2sm.images import View, load_view
-from gen2sm.scores.base import ReferenceState
+from gen2sm.scores.state import ReferenceState
 
 __version__ = "0.1.0"
 

@@ -75,12 +75,14 @@ def check_shape(x: torch.Tensor | np.ndarray, shape: Sequence[int | None], name:
         raise ValueError(f"{name} must have shape {want}, got {got}")
 
 
-def check_positive_int(x: Any, name: str) -> int:
-    """Return ``x`` as an int, raising unless it is a positive integer."""
-    if isinstance(x, bool) or not isinstance(x, (int, np.integer)) and not (
-        isinstance(x, float) and math.isfinite(x) and x.is_integer()
-    ):
-        raise ValueError(f"{name} must be a positive integer, got {x!r}")
-    if int(x) < 1:
+def check_positive_int(x: Any, name: str, integral_floats: bool = True) -> int:
+    """Return ``x`` as an int, raising unless it is a positive integer.
+
+    Python and numpy integers are accepted (never ``bool``); so are integral floats such as ``2.0``
+    unless ``integral_floats=False`` (for settings that must be exact counts everywhere, e.g. ``M``).
+    """
+    is_int = isinstance(x, (int, np.integer)) and not isinstance(x, bool)
+    is_integral_float = integral_floats and isinstance(x, float) and math.isfinite(x) and x.is_integer()
+    if not (is_int or is_integral_float) or int(x) < 1:
         raise ValueError(f"{name} must be a positive integer, got {x!r}")
     return int(x)

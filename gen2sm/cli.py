@@ -124,29 +124,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    import torch
-
-    from gen2sm.backbones.zero123 import Zero123Backbone
+    from gen2sm.backbones.auto import load_backbone
     from gen2sm.backbones.zero123_tiny import shipped_path
-    from gen2sm.eval.diagnose import pose_sensitivity
-    from gen2sm.training.data import render_view_bank
+    from gen2sm.eval.diagnose import diagnose_objects
 
     if args.objects < 1 or args.views < 2:
         raise ValueError("--objects must be >= 1 and --views >= 2")
     path = shipped_path() if args.model == "shipped" else Path(args.model)
-    backbone = Zero123Backbone.from_pretrained(path)
+    backbone = load_backbone(path)
     objs = [f"procedural:{args.first_seed + i}" for i in range(args.objects)]
-    bank = render_view_bank(objs, args.views, seed=args.seed, progress=True)
-    ci, ti = [], []
-    for o in range(len(objs)):
-        rows = torch.nonzero(bank.object_index == o).flatten().tolist()
-        ci += [a for a in rows for b in rows if a != b]
-        ti += [b for a in rows for b in rows if a != b]
-    ci, ti = torch.tensor(ci), torch.tensor(ti)
-    d_el = torch.deg2rad(bank.elevation[ti] - bank.elevation[ci])
-    d_az = torch.deg2rad(bank.azimuth[ti] - bank.azimuth[ci])
-    res = pose_sensitivity(backbone, bank.images[ci].float(), bank.images[ti].float(), d_el, d_az,
-                           cond_elevation=torch.deg2rad(bank.elevation[ci]), seed=args.seed)
+    res = diagnose_objects(backbone, objs, args.views, seed=args.seed, progress=True)
     if args.json:
         print(json.dumps({"model": str(path), "objects": objs, **res.to_dict()}, indent=1))
     else:
@@ -166,7 +153,7 @@ def _estimator(args: argparse.Namespace):
 
 def _reference(est, args: argparse.Namespace):
     from gen2sm.images import load_view
-    from gen2sm.scores.base import ReferenceState
+    from gen2sm.scores.state import ReferenceState
 
     if Path(args.ref).is_dir():
         if args.ref_elevation is not None:
@@ -190,11 +177,11 @@ def _run(argv: Sequence[str] | None) -> int:
         if extra:
             raise ValueError(f"convert takes no overrides, got {extra}")
         from gen2sm.backbones.convert import convert_checkpoint
-        from gen2sm.backbones.zero123 import _dtype
+        from gen2sm.backbones.base import resolve_dtype
 
         out = convert_checkpoint(
             args.ckpt, args.out_dir, ema=args.ema, original_config=args.original_config,
-            image_encoder=args.image_encoder, layout=args.layout, dtype=_dtype(args.dtype),
+            image_encoder=args.image_encoder, layout=args.layout, dtype=resolve_dtype(args.dtype),
         )
         print(f"converted {Path(args.ckpt).name} ({'EMA' if args.ema else 'non-EMA'} UNet weights) to {out}")
         return 0
@@ -218,7 +205,7 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.command == "prepare":
         state = _reference(est, args)
         folder = state.save(args.out_dir)
-        n = state.tensors["views.image"].shape[0] if "views.image" in state.tensors else 0
+        n = state.n_views
         print(f"prepared {Path(args.ref).name} (elevation {state.elevation:g}°, {n} intermediate views) in {folder}")
         return 0
     from gen2sm.images import load_view

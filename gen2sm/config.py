@@ -5,10 +5,14 @@ the architecture sketch had it, so that a plain ``pip install`` (not only an edi
 them. Layout::
 
     gen2sm.yaml          primary config: group choices + shared knobs (n_views, n_samples, ...)
-    backbone/*.yaml      oracle, ...              (``backbone=NAME``)
+    backbone/*.yaml      shipped, oracle, zero123_xl, ...   (``backbone=NAME``)
     score/*.yaml         two_side, two_side_paper, one_side
     search/*.yaml        grid_sgd, grid_paper_sgd, cma_sgd, grid
-    preset/*.yaml        paper, light             (``Gen2SM.from_config(NAME)``)
+    preset/*.yaml        paper, light, demo       (``Gen2SM.from_config(NAME)``)
+
+A group option kept under an old name is a config whose defaults list names the new one and which
+sets ``_deprecated_: "<message>"``: composing it warns with the message (``DeprecationWarning``) and
+removes the marker, so the old name builds the same objects for one release.
 
 ``compose("light", ["backbone=oracle", "backbone.mesh=duck", "n_views=16"])`` composes the primary
 config with ``preset=light`` and the overrides. ``name_or_path`` may also be a YAML file of the
@@ -31,10 +35,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "to_yaml"]
+__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "DEPRECATED_KEY"]
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PRIMARY = "gen2sm"
+#: the key by which a config marks itself as a deprecated alias (see the module docstring)
+DEPRECATED_KEY = "_deprecated_"
 
 
 def available(group: str) -> list[str]:
@@ -102,9 +108,25 @@ def compose(
     if search:
         overrides = ["hydra.searchpath=[" + ",".join(f"file://{p}" for p in search) + "]", *overrides]
     try:
-        return _hydra_compose(config_dir, config_name, overrides)
+        cfg = _hydra_compose(config_dir, config_name, overrides)
     except (HydraException, OmegaConfBaseException) as exc:
         raise ValueError(_explain(exc)) from exc
+    _pop_deprecations(cfg)
+    return cfg
+
+
+def _pop_deprecations(cfg: DictConfig) -> None:
+    """Warn about and remove the ``_deprecated_`` markers of alias configs (top level and one level down)."""
+    import warnings
+
+    from omegaconf import open_dict
+
+    nodes = [cfg, *(v for v in cfg.values() if isinstance(v, DictConfig))]
+    for node in nodes:
+        if DEPRECATED_KEY in node:
+            warnings.warn(str(node[DEPRECATED_KEY]), DeprecationWarning, stacklevel=3)
+            with open_dict(node):
+                del node[DEPRECATED_KEY]
 
 
 def _explain(exc: Exception) -> str:
@@ -154,8 +176,3 @@ def instantiate_node(cfg: DictConfig, key: str, expected: type, **kwargs: Any) -
             f"{expected.__module__}.{expected.__qualname__}"
         )
     return obj
-
-
-def to_yaml(cfg: DictConfig) -> str:
-    """The resolved configuration as YAML (for logs and results)."""
-    return OmegaConf.to_yaml(cfg, resolve=True)

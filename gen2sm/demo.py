@@ -110,16 +110,14 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
     import numpy as np
 
     backbone, score = est.backbone, est.score
-    views = state.tensors["views.image"].float() / 255.0
-    v_el = torch.tensor(state.info["views"]["elevation"])
-    v_az = torch.tensor(state.info["views"]["azimuth"])
-    n = views.shape[0]
+    inter = state.views
+    views = inter.images.float() / 255.0
+    v_el, v_az = inter.elevation, inter.azimuth
+    n = len(inter)
     with torch.no_grad():  # the same intermediate viewpoints, generated from the query at the estimate
         q_cond = backbone.encode(query.image[None].to(backbone.device), [query.meta])
-        from_query = backbone.generate(
-            q_cond.select(torch.zeros(n, dtype=torch.int64)),
-            torch.deg2rad(v_el - pose.elevation).float(), torch.deg2rad(v_az - pose.azimuth).float(), torch.zeros(n),
-            cond_elevation=torch.full((n,), float(torch.deg2rad(torch.tensor(pose.elevation)))),
+        from_query = backbone.generate_at(
+            q_cond, pose.elevation, v_el, v_az, cond_azimuth=pose.azimuth,
             steps=25, guidance=3.0, eta=1.0, generator=torch.Generator().manual_seed(0),
         ).images
     objective = score.objective(backbone, state, query)

@@ -32,7 +32,8 @@ from gen2sm import geometry
 from gen2sm._checks import check_elevation
 from gen2sm.backbones.base import NovelViewBackbone
 from gen2sm.images import View, load_view
-from gen2sm.scores.base import ReferenceState, Score
+from gen2sm.scores.base import Score
+from gen2sm.scores.state import ReferenceState
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchStrategy
 
 __all__ = ["Gen2SM", "PoseEstimate"]
@@ -183,7 +184,7 @@ class Gen2SM:
         state = self._state(reference)
         query = query if isinstance(query, View) else load_view(query)
         start = time.perf_counter()
-        objective = self.score.objective(self.backbone, state, query, purpose="search")
+        objective = self.score.objective(self.backbone, state, query)
         result = self.search.run(objective, Candidate(query.elevation, 0.0), self.bounds, progress=self.progress)
         rotation = geometry.relative_rotation(
             state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gen2sm._checks import as_float_tensor, check_finite, check_shape
+from gen2sm._checks import as_float_tensor, check_finite, check_positive_int, check_shape
 
 __all__ = [
     "GOLDEN_RATIO_CONJUGATE",
@@ -237,8 +237,7 @@ def fibonacci_viewpoints(n: int) -> tuple[torch.Tensor, torch.Tensor]:
         >>> round(float(el[1]), 2), round(float(az[0]), 1), round(float(az[1]), 1)
         (0.9, 199.5, 62.0)
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n (the number of intermediate views) must be a positive integer, got {n!r}")
+    n = check_positive_int(n, "n (the number of intermediate views)", integral_floats=False)
     k = torch.arange(n, 2 * n, dtype=torch.float64)
     z = k / n - 1.0
     elevation = torch.rad2deg(torch.asin(z))

@@ -11,7 +11,7 @@ or in Python::
     Gen2SM.from_config("paper", overrides=["score._target_=huber_score.HuberTwoSideScore", "+score.delta=0.5"])
 
 The plugin subclasses :class:`gen2sm.scores.TwoSideScore` and overrides one hook,
-:meth:`~gen2sm.scores.base.DenoisingScore.row_loss`; a score written from scratch only has to
+:meth:`~gen2sm.scores.denoising.DenoisingScore.row_loss`; a score written from scratch only has to
 implement :class:`gen2sm.scores.base.Score` (``prepare_reference`` and ``objective``).
 """
 

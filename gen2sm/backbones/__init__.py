@@ -1,8 +1,16 @@
-"""Novel-view diffusion backbones: the interface, the Zero123 family, and the test-only oracle."""
+"""Novel-view diffusion backbones.
+
+One file per role: ``base.py`` (the interface), ``zero123.py`` (the latent-space Zero123 family),
+``pixel.py`` (gen2sm's own pixel-space models with camera pathways), ``pathways.py`` (their ray
+maps, warp and FiLM), ``camera.py`` (Zero123's camera vector), ``sampling.py`` (classifier-free
+guidance and the DDIM loop both share), ``zero123_io.py`` (folder layouts, constants, checks),
+``zero123_tiny.py`` (the shipped model), ``convert.py`` (original checkpoints → folders) and
+``oracle.py`` (the test-only exact renderer).
+"""
 
 from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone
 
-__all__ = ["Capabilities", "Condition", "GeneratedViews", "NovelViewBackbone", "OracleBackbone", "Zero123Backbone"]
+__all__ = ["Capabilities", "Condition", "GeneratedViews", "NovelViewBackbone", "OracleBackbone", "PixelBackbone", "Zero123Backbone"]
 
 
 def __getattr__(name: str):  # lazy: importing the package must not import renderers or diffusers
@@ -10,6 +18,10 @@ def __getattr__(name: str):  # lazy: importing the package must not import rende
         from gen2sm.backbones.oracle import OracleBackbone
 
         return OracleBackbone
+    if name == "PixelBackbone":
+        from gen2sm.backbones.pixel import PixelBackbone
+
+        return PixelBackbone
     if name == "Zero123Backbone":
         from gen2sm.backbones.zero123 import Zero123Backbone
 

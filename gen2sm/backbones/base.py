@@ -33,7 +33,33 @@ from typing import Any, Literal
 
 import torch
 
-__all__ = ["Capabilities", "Condition", "GeneratedViews", "NovelViewBackbone"]
+__all__ = ["Capabilities", "Condition", "GeneratedViews", "NovelViewBackbone", "resolve_dtype", "resolve_device"]
+
+#: dtype names accepted wherever a model dtype is given (configs, the command line)
+DTYPE_NAMES = {
+    "float32": torch.float32, "fp32": torch.float32, "float16": torch.float16, "fp16": torch.float16,
+    "bfloat16": torch.bfloat16, "bf16": torch.bfloat16,
+}
+
+
+def resolve_dtype(dtype: torch.dtype | str) -> torch.dtype:
+    """A torch dtype from a dtype or its name (``"float32"``, ``"fp16"``, ``"bf16"``, ...).
+
+    Raises:
+        ValueError: an unknown name.
+    """
+    if isinstance(dtype, torch.dtype):
+        return dtype
+    if str(dtype) not in DTYPE_NAMES:
+        raise ValueError(f"dtype must be one of {sorted(DTYPE_NAMES)}, got {dtype!r}")
+    return DTYPE_NAMES[str(dtype)]
+
+
+def resolve_device(device: torch.device | str) -> torch.device:
+    """A torch device; ``"auto"`` is CUDA when available, else the CPU."""
+    if str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -236,3 +262,48 @@ class NovelViewBackbone(torch.nn.Module, ABC):
         ``eta = 0`` the result is then a deterministic function of it: common random numbers across
         candidates); otherwise it is drawn from ``generator``. Backbones without a sampler ignore it.
         """
+
+    def generate_at(
+        self,
+        cond: Condition,
+        cond_elevation: float,
+        elevation: Any,
+        azimuth: Any,
+        *,
+        cond_azimuth: float = 0.0,
+        d_radius: Any = None,
+        **kwargs: Any,
+    ) -> GeneratedViews:
+        """Generate the condition view seen from absolute viewpoints (degrees): :meth:`generate` at their deltas.
+
+        Args:
+            cond: the condition of one image (repeated for every viewpoint) or of one per viewpoint.
+            cond_elevation: the condition view's elevation, degrees.
+            elevation: target elevations, degrees, ``(K,)``.
+            azimuth: target azimuths, degrees, ``(K,)``, in the frame where the condition view is at
+                ``cond_azimuth`` (0: azimuths relative to the condition view).
+            cond_azimuth: the condition view's azimuth in that frame, degrees.
+            d_radius: target minus condition camera distance ``(K,)`` (default 0).
+            **kwargs: the keyword arguments of :meth:`generate` (``steps``, ``guidance``, ``generator``, ...).
+
+        Returns:
+            :meth:`generate`'s :class:`GeneratedViews`, one per viewpoint.
+        """
+        el = torch.as_tensor(elevation, dtype=torch.float64).reshape(-1)
+        az = torch.as_tensor(azimuth, dtype=torch.float64).reshape(-1)
+        if el.shape != az.shape or el.numel() == 0:
+            raise ValueError(f"elevation and azimuth must be non-empty and of the same length, got {el.numel()} and {az.numel()}")
+        k, dev = el.numel(), self.device
+        if len(cond) == 1 and k != 1:
+            cond = cond.select(torch.zeros(k, dtype=torch.int64))
+        elif len(cond) != k:
+            raise ValueError(f"cond holds {len(cond)} conditions for {k} viewpoints; give one, or one per viewpoint")
+        dr = torch.zeros(k, device=dev) if d_radius is None else torch.as_tensor(d_radius).reshape(-1).float().to(dev)
+        return self.generate(
+            cond,
+            torch.deg2rad(el - float(cond_elevation)).float().to(dev),
+            torch.deg2rad(az - float(cond_azimuth)).float().to(dev),
+            dr,
+            cond_elevation=torch.full((k,), float(torch.deg2rad(torch.tensor(float(cond_elevation)))), device=dev),
+            **kwargs,
+        )

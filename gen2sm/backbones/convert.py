@@ -224,8 +224,7 @@ def convert_checkpoint(
         create_vae_diffusers_config_from_ldm,
     )
 
-    from gen2sm.backbones.zero123 import SCALE_FACTOR
-    from gen2sm.backbones.zero123_io import save_zero123
+    from gen2sm.backbones.zero123_io import SCALE_FACTOR, save_zero123
 
     if isinstance(original_config, (str, os.PathLike)):
         cfg = yaml.safe_load(Path(original_config).read_text())

@@ -63,7 +63,7 @@ from typing import Any
 import torch
 
 from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone
-from gen2sm.diffusion import scaled_linear_alphas_cumprod
+from gen2sm.diffusion import epsilon_from_x0, scaled_linear_alphas_cumprod
 
 __all__ = ["OracleBackbone"]
 
@@ -220,8 +220,7 @@ class OracleBackbone(NovelViewBackbone):
         if self.degradation:
             x0 = self.degrade(x0, vp[:, 0].to(d_elevation), target_el, torch.rad2deg(d_azimuth), self._targets(
                 vp[:, 0].cpu(), vp[:, 1].cpu(), vp[:, 2].cpu()).to(x_t.device))
-        ab = self.alphas_cumprod.to(x_t.device)[t].float().view(-1, 1, 1, 1)
-        return (x_t.float() - ab.sqrt() * x0) / (1.0 - ab).sqrt()
+        return epsilon_from_x0(x_t, x0, t, self.alphas_cumprod)
 
     def degradation_weight(self, cond_elevation: torch.Tensor, target_elevation: torch.Tensor, d_azimuth: torch.Tensor) -> torch.Tensor:
         """``w = min(1, s δ / 180°)`` with ``δ`` the angle between the camera directions (degrees in)."""

@@ -18,8 +18,9 @@ model that declares these pathways in its folder's ``gen2sm.json`` also receives
   UNet's class label (diffusers ``class_embed_type="projection"``), added to the time embedding and
   so scaling and shifting every ResNet block (``resnet_time_scale_shift="scale_shift"``).
 
-Both are functions of Zero123's camera vector only, so the interface of every backbone stays the
-delta condition → target; both are differentiable in it, so the refinement's gradients flow.
+All three are functions of the relative viewpoint (the delta condition → target and the condition's
+elevation) that every backbone receives, so the interface stays the same; all are differentiable in
+it, so the refinement's gradients flow. :func:`pathway_input` assembles them.
 
 Ray-map convention (pinned by known-answer tests): the condition camera sits at viewpoint
 ``(el_c, 0°, RAY_RADIUS)`` and the target camera at ``(el_c + Δel, Δaz, RAY_RADIUS + Δr)`` in gen2sm's
@@ -35,15 +36,17 @@ z forward), so the identity delta gives the condition camera's own rays: ``d ∝
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 
 import torch
 
 from gen2sm import geometry
+from gen2sm.backbones.camera import camera_embedding
 
 __all__ = [
     "PATHWAYS", "RAY_FOV", "RAY_RADIUS", "RAY_CHANNELS", "SPHERE_RADIUS", "WARP_CHANNELS",
-    "plucker_rays", "sphere_warp", "check_pathways", "unet_input", "input_channels",
+    "plucker_rays", "sphere_warp", "check_pathways", "pathway_input", "unet_input", "input_channels",
 ]
 
 #: the pathways a model may declare
@@ -187,10 +190,12 @@ def sphere_warp(
     return warped, mask
 
 
-def unet_input(
+def pathway_input(
     x_t: torch.Tensor,
     concat: torch.Tensor,
-    embedding: torch.Tensor,
+    d_elevation: torch.Tensor,
+    d_azimuth: torch.Tensor,
+    d_radius: torch.Tensor,
     pathways: Sequence[str],
     fov: float = RAY_FOV,
     unconditional: torch.Tensor | None = None,
@@ -201,7 +206,9 @@ def unet_input(
     Args:
         x_t: noisy target ``(B, C, S, S)``.
         concat: condition image latent ``(B, C', S, S)``.
-        embedding: Zero123 camera embedding ``T = [-Δel, sin Δaz, cos Δaz, Δr]`` ``(B, 4)``.
+        d_elevation, d_azimuth, d_radius: the relative viewpoint condition → target ``(B,)``
+            (radians, radians, object units); the ray maps and the warp use it directly, the FiLM
+            label is its Zero123 camera vector (:func:`gen2sm.backbones.camera.camera_embedding`).
         pathways: the model's declared pathways.
         fov: field of view of the ray maps.
         unconditional: optional bool ``(B,)``: rows whose condition image, rays and class label are
@@ -215,21 +222,41 @@ def unet_input(
     keep = None if unconditional is None else (~unconditional).to(x_t.dtype).view(-1, 1, 1, 1)
     if keep is not None:
         parts[1] = parts[1] * keep
-    emb = embedding.float()
+    de, da, dr = d_elevation.float(), d_azimuth.float(), d_radius.float()
     if "camera_rays" in pathways:
-        d_el = -emb[:, 0]
-        d_az = torch.atan2(emb[:, 1], emb[:, 2])
-        rays = plucker_rays(d_el, d_az, emb[:, 3], x_t.shape[-1], fov, cond_elevation).to(x_t.dtype)
+        rays = plucker_rays(de, da, dr, x_t.shape[-1], fov, cond_elevation).to(x_t.dtype)
         parts.append(rays if keep is None else rays * keep)
     if "camera_warp" in pathways:
-        d_el = -emb[:, 0]
-        d_az = torch.atan2(emb[:, 1], emb[:, 2])
-        warped, mask = sphere_warp(concat, d_el, d_az, emb[:, 3], fov, cond_elevation=cond_elevation)
+        warped, mask = sphere_warp(concat, de, da, dr, fov, cond_elevation=cond_elevation)
         maps = torch.cat([warped, mask], dim=1).to(x_t.dtype)
         parts.append(maps if keep is None else maps * keep)
     labels = None
     if "camera_film" in pathways:
-        labels = emb.to(x_t.dtype)
+        labels = camera_embedding(de, da, dr).to(x_t.dtype)
         if keep is not None:
             labels = labels * keep.view(-1, 1)
     return torch.cat(parts, dim=1), labels
+
+
+def unet_input(
+    x_t: torch.Tensor,
+    concat: torch.Tensor,
+    embedding: torch.Tensor,
+    pathways: Sequence[str],
+    fov: float = RAY_FOV,
+    unconditional: torch.Tensor | None = None,
+    cond_elevation: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Deprecated: :func:`pathway_input` from a Zero123 camera vector ``T = [-Δel, sin Δaz, cos Δaz, Δr]`` ``(B, 4)``.
+
+    Unpacks ``T`` (``Δaz = atan2(sin, cos)``) and calls :func:`pathway_input`; gen2sm itself passes
+    the relative viewpoint directly. Kept for one release.
+    """
+    warnings.warn(
+        "gen2sm.backbones.pathways.unet_input(embedding, ...) is deprecated; pass the relative viewpoint to pathway_input",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    emb = embedding.float()
+    return pathway_input(x_t, concat, -emb[:, 0], torch.atan2(emb[:, 1], emb[:, 2]), emb[:, 3], pathways, fov,
+                         unconditional, cond_elevation)

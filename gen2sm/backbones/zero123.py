@@ -32,13 +32,9 @@ folder — ``unet/`` (UNet2DConditionModel), ``vae/`` (AutoencoderKL), ``image_e
 bennyguo/*, ashawkey/*), safetensors or ``.bin`` (read with ``weights_only=True``). A
 ``model_index.json`` is ignored: the community pipeline classes it names are not importable.
 
-**Pixel-space pathway models** (gen2sm's own small model, :mod:`gen2sm.backbones.zero123_tiny`):
-built with ``vae=None, image_encoder=None, projection=None`` and ``pathways`` (see
-:mod:`gen2sm.backbones.pathways`), the same class runs a UNet whose "latent" is the image
-``2 x - 1`` at ``unet.sample_size``, whose input is ``[x_t, condition image, ray maps]`` and whose
-class label is the camera vector ``T``; its noise schedule and prediction type come from the folder's
-scheduler config (v-prediction is converted to ε, ``ε = √ᾱ v + √(1-ᾱ) x_t``). The real models'
-path is unchanged: no pathways, the rebuilt Zero123 schedule, ε-prediction.
+gen2sm's own **pixel-space** models are a class of their own, :class:`gen2sm.backbones.pixel.PixelBackbone`;
+both run their UNet through the shared guidance and DDIM loop of :mod:`gen2sm.backbones.sampling`.
+Folder layouts, constants and component checks live in :mod:`gen2sm.backbones.zero123_io`.
 
 **Other model families** (capabilities, ``backbones.md`` §4): the interface admits them without
 changing the scores, which check :attr:`Capabilities.scores_arbitrary_pose`:
@@ -53,18 +49,28 @@ changing the scores, which check :attr:`Capabilities.scores_arbitrary_pose`:
 
 from __future__ import annotations
 
-import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import torch
 import torch.nn.functional as F
-from tqdm.auto import tqdm
 
-from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone
-from gen2sm.backbones.pathways import RAY_FOV, check_pathways, input_channels, unet_input
-from gen2sm.diffusion import BETA_END, BETA_START, NUM_TRAIN_TIMESTEPS, scaled_linear_alphas_cumprod
+from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone, resolve_device, resolve_dtype
+from gen2sm.backbones.camera import FLAVORS, Flavor, camera_embedding
+from gen2sm.backbones.sampling import ddim_generate, guided_output, randn
+from gen2sm.backbones.zero123_io import (
+    CLIP_MEAN,
+    CLIP_STD,
+    LICENSES,
+    PROJECTION_LAYOUTS,
+    SCALE_FACTOR,
+    check_components,
+    is_pixel_folder,
+    vae_factor,
+)
+from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod, to_epsilon
 
 __all__ = [
     "Zero123Backbone",
@@ -77,54 +83,6 @@ __all__ = [
     "FLAVORS",
     "PROJECTION_LAYOUTS",
 ]
-
-SCALE_FACTOR = 0.18215
-CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
-CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
-FLAVORS = ("zero123", "stable_zero123")
-#: folder name -> key prefix of the camera projection in the two hub layouts
-PROJECTION_LAYOUTS = {"cc_projection": "projection", "clip_camera_projection": "proj"}
-LICENSES = {"zero123": "MIT (Zero-1-to-3 weights)", "stable_zero123": "sai-nc-community (non-commercial)"}
-
-Flavor = Literal["zero123", "stable_zero123"]
-
-
-def camera_embedding(
-    d_elevation: torch.Tensor,
-    d_azimuth: torch.Tensor,
-    d_radius: torch.Tensor,
-    cond_elevation: torch.Tensor | None = None,
-    flavor: Flavor = "zero123",
-) -> torch.Tensor:
-    r"""Zero123's 4-d camera embedding ``T`` of a delta condition → target.
-
-    Args:
-        d_elevation: target minus condition elevation, radians, ``(B,)``. Zero123's first entry is
-            the polar delta, :math:`\Delta\theta_{polar} = -\Delta\mathrm{elevation}`.
-        d_azimuth: target minus condition azimuth, radians, ``(B,)``.
-        d_radius: target minus condition camera distance, ``(B,)`` (ignored by Stable Zero123).
-        cond_elevation: absolute elevation of the condition view, radians, ``(B,)``; required by
-            Stable Zero123, whose last entry is the condition's polar angle ``π/2 - elevation``.
-        flavor: ``"zero123"`` (also Zero123-XL) or ``"stable_zero123"``.
-
-    Returns:
-        ``(B, 4)`` float32: ``[-Δel, sin Δaz, cos Δaz, Δr]`` or ``[-Δel, sin Δaz, cos Δaz, π/2 - el_c]``.
-
-    Example:
-        >>> camera_embedding(torch.tensor([0.1]), torch.tensor([math.pi / 2]), torch.tensor([0.0]))
-        tensor([[-1.0000e-01,  1.0000e+00, -4.3711e-08,  0.0000e+00]])
-    """
-    if flavor not in FLAVORS:
-        raise ValueError(f"flavor must be one of {FLAVORS}, got {flavor!r}")
-    de, da = d_elevation.float(), d_azimuth.float()
-    if flavor == "stable_zero123":
-        if cond_elevation is None:
-            raise ValueError("Stable Zero123 needs the absolute elevation of the condition view (cond_elevation)")
-        last = math.pi / 2 - cond_elevation.float()
-    else:
-        last = d_radius.float()
-    de, da, last = torch.broadcast_tensors(de, da, last)
-    return torch.stack([-de, torch.sin(da), torch.cos(da), last], dim=-1)
 
 
 def clip_preprocess(x: torch.Tensor, size: int = 224) -> torch.Tensor:
@@ -155,7 +113,20 @@ class Zero123Backbone(NovelViewBackbone):
         max_rows: rows per UNet call inside :meth:`predict_noise` (``None``: all at once).
         gradient_checkpointing: checkpoint the UNet blocks when gradients are needed (refinement).
         info: provenance recorded in :meth:`identity` (folder, EMA or not, ...).
+
+    Deprecated (for one release): ``Zero123Backbone(unet, None, None, None, pathways=..., scheduler_config=...)``
+    returns a :class:`~gen2sm.backbones.pixel.PixelBackbone`, as the single class of earlier releases did.
     """
+
+    #: the latent is a VAE latent, not the image
+    pixel = False
+    #: Zero123 predicts the noise
+    prediction_type = "epsilon"
+
+    def __new__(cls, unet: Any = None, vae: Any = None, *args: Any, **kwargs: Any) -> Any:
+        if cls is Zero123Backbone and unet is not None and vae is None:
+            return _legacy_pixel_model(unet, *args, **kwargs)
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -168,53 +139,31 @@ class Zero123Backbone(NovelViewBackbone):
         gradient_checkpointing: bool = False,
         info: Mapping[str, Any] | None = None,
         pathways: Sequence[str] = (),
-        scheduler_config: Mapping[str, Any] | None = None,
-        ray_fov: float = RAY_FOV,
     ) -> None:
         super().__init__()
         if flavor not in FLAVORS:
             raise ValueError(f"flavor must be one of {FLAVORS}, got {flavor!r}")
-        self.pathways = check_pathways(pathways)
-        self.pixel = vae is None
-        if self.pixel:
-            if flavor != "zero123":
-                raise ValueError("pixel-space pathway models use the zero123 camera vector; flavor must be 'zero123'")
-            _check_pixel_components(unet, image_encoder, projection, self.pathways)
-        else:
-            if self.pathways:
-                raise ValueError(f"camera pathways {list(self.pathways)} are only supported by pixel-space models (vae=None)")
-            _check_components(unet, vae, image_encoder, projection)
+        if pathways:
+            raise ValueError(
+                f"camera pathways {list(pathways)} are only supported by pixel-space models "
+                "(gen2sm.backbones.pixel.PixelBackbone)"
+            )
+        check_components(unet, vae, image_encoder, projection)
         self.unet, self.vae, self.image_encoder, self.projection = unet, vae, image_encoder, projection
         self.flavor = flavor
         self.max_rows = max_rows
-        self.ray_fov = float(ray_fov)
         self.info = dict(info or {})
         for m in (unet, vae, image_encoder, projection):
-            if m is not None:
-                m.requires_grad_(False)
-                m.eval()
+            m.requires_grad_(False)
+            m.eval()
         if gradient_checkpointing:
             unet.enable_gradient_checkpointing()
-        self.scheduler_config = None if scheduler_config is None else dict(scheduler_config)
-        if self.scheduler_config is None:
-            if self.pixel:
-                raise ValueError("a pixel-space model needs its scheduler_config (the folder's scheduler/scheduler_config.json)")
-            alphas, self.prediction_type = scaled_linear_alphas_cumprod(), "epsilon"
-        else:
-            from gen2sm.backbones.zero123_tiny import tiny_scheduler
-
-            sched = tiny_scheduler(self.scheduler_config)
-            alphas = sched.alphas_cumprod.to(torch.float64)
-            self.prediction_type = str(sched.config.prediction_type)
-            if self.prediction_type not in ("epsilon", "v_prediction"):
-                raise ValueError(f"scheduler: prediction_type {self.prediction_type!r} is not supported (epsilon or v_prediction)")
-        self.register_buffer("_alphas_cumprod", alphas, persistent=False)
+        self.register_buffer("_alphas_cumprod", scaled_linear_alphas_cumprod(), persistent=False)
         latent = int(unet.config.sample_size)
-        channels = int(unet.config.out_channels) if self.pixel else 4
         self.capabilities = Capabilities(
-            latent_shape=(channels, latent, latent),
-            image_size=latent if self.pixel else latent * _vae_factor(vae),
-            pose_signature="relative+condition_elevation" if flavor == "stable_zero123" or self.pixel else "relative",
+            latent_shape=(4, latent, latent),
+            image_size=latent * vae_factor(vae),
+            pose_signature="relative+condition_elevation" if flavor == "stable_zero123" else "relative",
             prediction_type=self.prediction_type,
             license=str(self.info.get("license", LICENSES[flavor])),
         )
@@ -236,9 +185,9 @@ class Zero123Backbone(NovelViewBackbone):
         **kwargs: Any,
     ) -> Zero123Backbone:
         """A randomly initialised model (:func:`random_components`): CPU smoke runs and timings."""
-        dtype = _dtype(dtype)
+        dtype = resolve_dtype(dtype)
         info = {"source": f"random:{size}:{seed}", "license": "n/a (random weights)"}
-        return cls(*random_components(size, seed, dtype), flavor=flavor, info=info, **kwargs).to(_device(device))
+        return cls(*random_components(size, seed, dtype), flavor=flavor, info=info, **kwargs).to(resolve_device(device))
 
     @classmethod
     def from_pretrained(
@@ -249,7 +198,7 @@ class Zero123Backbone(NovelViewBackbone):
         device: torch.device | str = "cpu",
         variant: str | None = None,
         **kwargs: Any,
-    ) -> Zero123Backbone:
+    ) -> Any:
         """Load a diffusers-format Zero123 folder component by component (local files only).
 
         Args:
@@ -262,20 +211,29 @@ class Zero123Backbone(NovelViewBackbone):
             variant: weight-file variant, e.g. ``"fp16"`` or ``"fp16_ema"``.
             **kwargs: ``max_rows``, ``gradient_checkpointing``.
 
+        Deprecated (for one release): a pixel-space model folder is loaded as a
+        :class:`~gen2sm.backbones.pixel.PixelBackbone` (use its ``from_pretrained``).
+
         Raises:
             ValueError: missing folder or component, a scheduler that disagrees with the Zero123
                 schedule, or shapes that do not fit together (the message names the component).
         """
         from gen2sm.backbones.zero123_io import load_zero123_components
 
-        dtype = _dtype(dtype)
+        if is_pixel_folder(path):
+            warnings.warn(
+                "Zero123Backbone.from_pretrained of a pixel-space model folder is deprecated; "
+                "use gen2sm.backbones.pixel.PixelBackbone.from_pretrained",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            from gen2sm.backbones.pixel import PixelBackbone
+
+            return PixelBackbone.from_pretrained(path, dtype=dtype, device=device, variant=variant, **kwargs)
+        dtype = resolve_dtype(dtype)
         unet, vae, image_encoder, projection, info = load_zero123_components(path, dtype=dtype, variant=variant)
-        if vae is None:  # a pixel-space pathway model declares its pathways and schedule in the folder
-            kwargs.setdefault("pathways", info.get("pathways", ()))
-            kwargs.setdefault("scheduler_config", info.get("scheduler_config"))
-            kwargs.setdefault("ray_fov", float(info.get("ray_fov", RAY_FOV)))
         model = cls(unet, vae, image_encoder, projection, flavor=flavor, info=info, **kwargs)
-        return model.to(_device(device))
+        return model.to(resolve_device(device))
 
     def identity(self) -> dict[str, Any]:
         return {
@@ -284,7 +242,6 @@ class Zero123Backbone(NovelViewBackbone):
             "source": str(self.info.get("source", "components")),
             "ema": self.info.get("ema"),
             "dtype": str(self.dtype).replace("torch.", ""),
-            **({"pathways": list(self.pathways), "prediction_type": self.prediction_type} if self.pixel else {}),
         }
 
     # -- interface ---------------------------------------------------------------------------------
@@ -303,13 +260,8 @@ class Zero123Backbone(NovelViewBackbone):
 
     @torch.no_grad()
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
-        """CLIP embedding ``clip`` ``(B, 1, D)`` and unscaled posterior mode ``concat`` ``(B, 4, h, w)``.
-
-        Pixel-space models: ``concat`` is the image itself, ``2 x - 1`` at the model size, and no ``clip``.
-        """
+        """CLIP embedding ``clip`` ``(B, 1, D)`` and unscaled posterior mode ``concat`` ``(B, 4, h, w)``."""
         x = self._model_input(images)
-        if self.pixel:
-            return Condition({"concat": x})
         pixel = clip_preprocess(x.float(), int(self.image_encoder.config.image_size)).to(self.dtype)
         clip = self.image_encoder(pixel_values=pixel).image_embeds[:, None, :]
         concat = self.vae.encode(x).latent_dist.mode()
@@ -324,10 +276,9 @@ class Zero123Backbone(NovelViewBackbone):
     ) -> torch.Tensor:
         """``0.18215 *`` a posterior sample (seeded by ``generator``), float32 ``(B, 4, h, w)``."""
         x = self._model_input(images)
-        if self.pixel:  # deterministic: the image is the latent
-            return x.float()
         posterior = self.vae.encode(x).latent_dist
-        sample = posterior.mean + posterior.std * _randn(posterior.mean.shape, generator, posterior.mean)
+        mean = posterior.mean
+        sample = mean + posterior.std * randn(mean.shape, generator, mean.device, mean.dtype)
         return (SCALE_FACTOR * sample).float()
 
     def camera_embedding(
@@ -336,70 +287,25 @@ class Zero123Backbone(NovelViewBackbone):
         """:func:`camera_embedding` with this model's flavor."""
         return camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation, self.flavor)
 
-    def context(self, clip: torch.Tensor | None, embedding: torch.Tensor) -> torch.Tensor | None:
-        """Cross-attention context ``projection(cat[clip, T])``, ``(B, 1, 768)``; ``None`` without CLIP."""
-        if clip is None or self.projection is None:
-            return None
+    def context(self, clip: torch.Tensor, embedding: torch.Tensor) -> torch.Tensor:
+        """Cross-attention context ``projection(cat[clip, T])``, ``(B, 1, 768)``."""
         return self.projection(torch.cat([clip, embedding.to(clip.dtype)[:, None, :]], dim=-1))
 
-    def _output(self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor | None,
-                embedding: torch.Tensor, unconditional: torch.Tensor | None = None,
-                cond_elevation: torch.Tensor | None = None) -> torch.Tensor:
-        """The UNet's raw output (ε or v, the model's prediction type) in the model dtype."""
+    def _output(self, x_t: torch.Tensor, t: torch.Tensor, inputs: Mapping[str, Any], unconditional: torch.Tensor | None) -> torch.Tensor:
+        """The UNet's raw output (ε) in the model dtype; ``inputs``: ``concat`` and ``context`` rows.
+
+        The unconditional rows get a zero context (after the projection) and a zero ``c_concat``.
+        """
         x_t = x_t.to(self.dtype)
-        t = t.to(self.device)
-        if self.pixel:
-            inp, labels = unet_input(x_t, concat.to(self.dtype), embedding, self.pathways, self.ray_fov, unconditional,
-                                     cond_elevation)
-            return self.unet(inp, t, encoder_hidden_states=None, class_labels=labels).sample
-        concat = concat.to(self.dtype)
+        concat, context = inputs["concat"].to(self.dtype), inputs["context"]
         if unconditional is not None:
             keep = (~unconditional).to(self.dtype)
             concat = concat * keep.view(-1, 1, 1, 1)
             context = context * keep.view(-1, 1, 1)
-        return self.unet(torch.cat([x_t, concat], dim=1), t, encoder_hidden_states=context).sample
+        return self.unet(torch.cat([x_t, concat], dim=1), t.to(self.device), encoder_hidden_states=context).sample
 
-    def _guided(self, x_t: torch.Tensor, t: torch.Tensor, concat: torch.Tensor, context: torch.Tensor | None,
-                embedding: torch.Tensor, guidance: float, cond_elevation: torch.Tensor | None = None) -> torch.Tensor:
-        """Conditional output (``guidance == 1``) or ``out_u + s (out_c - out_u)`` in one doubled batch.
-
-        The unconditional branch has a zero context and a zero ``c_concat`` (pathway models: also
-        zero ray maps and a zero class label).
-        """
-        if guidance == 1.0:
-            return self._output(x_t, t, concat, context, embedding, None, cond_elevation)
-        n = x_t.shape[0]
-        uncond = torch.cat([torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)]).to(self.device)
-        both = self._output(
-            torch.cat([x_t, x_t]),
-            torch.cat([t, t]),
-            torch.cat([concat, concat]),
-            None if context is None else torch.cat([context, context]),
-            torch.cat([embedding, embedding]),
-            uncond,
-            None if cond_elevation is None else torch.cat([cond_elevation, cond_elevation]),
-        )
-        out_u, out_c = both.chunk(2)
-        return out_u + guidance * (out_c - out_u)
-
-    def _cond_elevation(self, cond_elevation: torch.Tensor | None, n: int, sl: slice) -> torch.Tensor | None:
-        """Rows ``sl`` of the condition elevations (radians) that a pathway model needs; checked."""
-        if not self.pixel:
-            return None
-        if cond_elevation is None:
-            raise ValueError(
-                "this pathway model needs the absolute elevation of each condition view (cond_elevation, radians): "
-                "its ray maps and warp are built in the true relative frame"
-            )
-        ce = torch.as_tensor(cond_elevation).float().reshape(-1).to(self.device)
-        return ce.expand(n)[sl] if ce.numel() == 1 else ce[sl]
-
-    def to_epsilon(self, output: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """Noise from the model's output, float32: identity for ε, ``√ᾱ v + √(1-ᾱ) x_t`` for v."""
-        if self.prediction_type == "epsilon":
-            return output.float()
-        ab = self.alphas_cumprod.to(output.device)[t.to(output.device)].float().view(-1, *([1] * (output.ndim - 1)))
-        return ab.sqrt() * output.float() + (1.0 - ab).sqrt() * x_t.float()
+    def _inputs(self, cond: Condition, sl: slice, embedding: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"concat": cond["concat"][sl], "context": self.context(cond["clip"][sl], embedding[sl])}
 
     def predict_noise(
         self,
@@ -420,38 +326,15 @@ class Zero123Backbone(NovelViewBackbone):
         emb = self.camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation).to(self.device)
         step = self.max_rows or x_t.shape[0]
         out = []
-        clip = cond.tensors.get("clip")
         for i in range(0, x_t.shape[0], step):
             sl = slice(i, i + step)
-            ctx = self.context(None if clip is None else clip[sl], emb[sl])
-            raw = self._guided(x_t[sl], t[sl], cond["concat"][sl], ctx, emb[sl], guidance,
-                               self._cond_elevation(cond_elevation, x_t.shape[0], sl))
-            out.append(self.to_epsilon(raw, x_t[sl], t[sl]))
+            raw = guided_output(self._output, x_t[sl], t[sl], self._inputs(cond, sl, emb), guidance)
+            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
         return torch.cat(out, 0)
 
     def scheduler(self) -> Any:
-        """A fresh DDIM scheduler with the Zero123 sampling settings (built from constants).
-
-        Pathway models: the scheduler of their folder (:mod:`gen2sm.backbones.zero123_tiny`).
-        """
-        from diffusers import DDIMScheduler
-
-        if self.scheduler_config is not None:
-            from gen2sm.backbones.zero123_tiny import tiny_scheduler
-
-            return tiny_scheduler(self.scheduler_config)
-
-        return DDIMScheduler(
-            num_train_timesteps=NUM_TRAIN_TIMESTEPS,
-            beta_start=BETA_START,
-            beta_end=BETA_END,
-            beta_schedule="scaled_linear",
-            clip_sample=False,
-            set_alpha_to_one=False,
-            steps_offset=1,
-            prediction_type="epsilon",
-            timestep_spacing="leading",
-        )
+        """A fresh DDIM scheduler with the Zero123 sampling settings (:data:`gen2sm.diffusion.ZERO123_DDIM_CONFIG`)."""
+        return ddim_scheduler()
 
     @torch.no_grad()
     def generate(
@@ -476,104 +359,48 @@ class Zero123Backbone(NovelViewBackbone):
         """
         n = len(cond)
         emb = self.camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation).to(self.device)
-        images = []
-        chunks = range(0, n, batch_size)
-        for i in tqdm(chunks, desc="generate", disable=not progress, leave=False):
-            sl = slice(i, min(i + batch_size, n))
-            sched = self.scheduler()
-            sched.set_timesteps(steps)
-            clip = cond.tensors.get("clip")
-            concat = cond["concat"][sl]
-            ctx = self.context(None if clip is None else clip[sl], emb[sl])
-            if initial_noise is not None:
-                if initial_noise.shape != (n, *self.capabilities.latent_shape):
-                    raise ValueError(f"initial_noise must have shape {(n, *self.capabilities.latent_shape)}, got {tuple(initial_noise.shape)}")
-                latents = initial_noise[sl].to(device=self.device, dtype=self.dtype)
-            else:
-                latents = _randn((concat.shape[0], *self.capabilities.latent_shape), generator, concat).to(self.dtype)
-            for t in sched.timesteps:
-                tt = torch.full((latents.shape[0],), int(t), device=self.device, dtype=torch.long)
-                out = self._guided(latents, tt, concat, ctx, emb[sl], guidance, self._cond_elevation(cond_elevation, n, sl))
-                # At a zero-terminal-SNR step (ᾱ_t = 0, pathway models) DDIM's η-variance exceeds
-                # 1 - ᾱ_prev and the step is NaN; that step is taken deterministically (η = 0).
-                eta_t = 0.0 if float(self.alphas_cumprod[int(t)]) == 0.0 else eta
-                noise = _randn(latents.shape, generator, latents.float()) if eta_t > 0 else None
-                latents = sched.step(out.float(), int(t), latents.float(), eta=eta_t, variance_noise=noise).prev_sample
-                latents = latents.to(self.dtype)
-            decoded = latents if self.pixel else self.vae.decode(latents / SCALE_FACTOR).sample
-            images.append(((decoded.float() + 1.0) / 2.0).clamp(0.0, 1.0).cpu())
-        return GeneratedViews(torch.cat(images, 0), [{} for _ in range(n)])
 
+        def denoiser(sl: slice):
+            inputs = self._inputs(cond, sl, emb)
+            return lambda latents, tt: guided_output(self._output, latents, tt, inputs, guidance)
 
-def _randn(shape: Sequence[int], generator: torch.Generator | None, like: torch.Tensor) -> torch.Tensor:
-    """Standard normal noise drawn on the generator's device, then moved (seeded on any device)."""
-    gen_device = generator.device if generator is not None else like.device
-    return torch.randn(tuple(shape), generator=generator, device=gen_device, dtype=torch.float32).to(
-        device=like.device, dtype=like.dtype
-    )
-
-
-def _dtype(dtype: torch.dtype | str) -> torch.dtype:
-    if isinstance(dtype, torch.dtype):
-        return dtype
-    names = {"float32": torch.float32, "fp32": torch.float32, "float16": torch.float16, "fp16": torch.float16,
-             "bfloat16": torch.bfloat16, "bf16": torch.bfloat16}
-    if str(dtype) not in names:
-        raise ValueError(f"dtype must be one of {sorted(names)}, got {dtype!r}")
-    return names[str(dtype)]
-
-
-def _device(device: torch.device | str) -> torch.device:
-    if str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
-
-
-def _vae_factor(vae: Any) -> int:
-    return 2 ** (len(vae.config.block_out_channels) - 1)
-
-
-def _check_components(unet: Any, vae: Any, image_encoder: Any, projection: torch.nn.Linear) -> None:
-    """Raise a ValueError naming the component whose shape does not fit the others."""
-    uc = unet.config
-    if uc.in_channels != 8 or uc.out_channels != 4:
-        raise ValueError(f"unet: Zero123 needs 8 input and 4 output channels, got {uc.in_channels} and {uc.out_channels}")
-    if vae.config.latent_channels != 4:
-        raise ValueError(f"vae: Zero123 needs 4 latent channels, got {vae.config.latent_channels}")
-    factor = getattr(vae.config, "scaling_factor", SCALE_FACTOR)
-    if abs(float(factor) - SCALE_FACTOR) > 1e-6:
-        raise ValueError(f"vae: scaling_factor is {factor}, Zero123 uses {SCALE_FACTOR}")
-    if not isinstance(projection, torch.nn.Linear):
-        raise ValueError(f"projection must be an nn.Linear, got {type(projection).__name__}")
-    clip_dim = int(image_encoder.config.projection_dim)
-    if projection.in_features != clip_dim + 4:
-        raise ValueError(
-            f"camera projection: in_features {projection.in_features} != image_encoder projection_dim {clip_dim} + 4"
+        images = ddim_generate(
+            n=n, denoiser=denoiser, decode=lambda latents: self.vae.decode(latents / SCALE_FACTOR).sample,
+            scheduler=self.scheduler, latent_shape=self.capabilities.latent_shape, alphas_cumprod=self.alphas_cumprod,
+            device=self.device, dtype=self.dtype, steps=steps, eta=eta, generator=generator, batch_size=batch_size,
+            progress=progress, initial_noise=initial_noise,
         )
-    cross = uc.cross_attention_dim
-    cross = cross[0] if isinstance(cross, (list, tuple)) else cross
-    if projection.out_features != cross:
-        raise ValueError(f"camera projection: out_features {projection.out_features} != unet cross_attention_dim {cross}")
+        return GeneratedViews(images, [{} for _ in range(n)])
 
 
-def _check_pixel_components(unet: Any, image_encoder: Any, projection: Any, pathways: Sequence[str]) -> None:
-    """Shape checks of a pixel-space pathway model (no VAE, no CLIP)."""
+def _legacy_pixel_model(
+    unet: Any,
+    image_encoder: Any = None,
+    projection: Any = None,
+    flavor: str = "zero123",
+    max_rows: int | None = None,
+    gradient_checkpointing: bool = False,
+    info: Mapping[str, Any] | None = None,
+    pathways: Sequence[str] = (),
+    scheduler_config: Mapping[str, Any] | None = None,
+    ray_fov: float | None = None,
+) -> Any:
+    """The deprecated ``Zero123Backbone(unet, None, None, None, ...)`` form: a :class:`PixelBackbone`."""
+    warnings.warn(
+        "Zero123Backbone(unet, None, None, None, ...) for a pixel-space model is deprecated; "
+        "use gen2sm.backbones.pixel.PixelBackbone(unet, pathways=..., scheduler_config=...)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
     if image_encoder is not None or projection is not None:
         raise ValueError("a pixel-space pathway model (vae=None) has no image_encoder and no camera projection")
-    uc = unet.config
-    want = input_channels(int(uc.out_channels), pathways)
-    if uc.in_channels != want:
-        raise ValueError(
-            f"unet: a pixel-space model with pathways {list(pathways)} needs {want} input channels "
-            f"(x_t {uc.out_channels} + condition {uc.out_channels}{' + rays 6' if 'camera_rays' in pathways else ''}"
-            f"{' + warp 4' if 'camera_warp' in pathways else ''}), got {uc.in_channels}"
-        )
-    film = getattr(uc, "class_embed_type", None) == "projection" and getattr(uc, "projection_class_embeddings_input_dim", None) == 4
-    if ("camera_film" in pathways) != film:
-        raise ValueError(
-            "unet: the 'camera_film' pathway needs class_embed_type='projection' with "
-            "projection_class_embeddings_input_dim=4, and only with that pathway"
-        )
+    if flavor != "zero123":
+        raise ValueError("pixel-space pathway models use the zero123 camera vector; flavor must be 'zero123'")
+    from gen2sm.backbones.pixel import PixelBackbone
+
+    kwargs: dict[str, Any] = {} if ray_fov is None else {"ray_fov": ray_fov}
+    return PixelBackbone(unet, pathways=pathways, scheduler_config=scheduler_config, max_rows=max_rows,
+                         gradient_checkpointing=gradient_checkpointing, info=info, **kwargs)
 
 
 def random_components(size: str = "tiny", seed: int = 0, dtype: torch.dtype = torch.float32) -> tuple[Any, Any, Any, torch.nn.Linear]:

@@ -1,6 +1,9 @@
-"""Read and write diffusers-format Zero123 folders, component by component, local files only.
+"""Folder layouts, constants and component checks of the Zero123 family and of gen2sm's pixel-space models.
 
-Layout (``backbones.md`` §2.3)::
+Everything here is about weights on disk and whether components fit together; the models
+themselves are :mod:`gen2sm.backbones.zero123` (latent space) and :mod:`gen2sm.backbones.pixel`.
+
+A **Zero123 folder** (diffusers format, ``backbones.md`` §2.3)::
 
     FOLDER/
       unet/              config.json + diffusion_pytorch_model[.VARIANT].{safetensors,bin}
@@ -11,6 +14,13 @@ Layout (``backbones.md`` §2.3)::
       model_index.json   (ignored)
       gen2sm.json        (optional provenance written by gen2sm: source checkpoint, EMA or not)
 
+A **pixel-space model folder** (gen2sm's own models, e.g. the shipped one)::
+
+    FOLDER/
+      unet/              config.json + diffusion_pytorch_model[.VARIANT].safetensors
+      scheduler/         scheduler_config.json   (its own noise schedule and prediction type: used)
+      gen2sm.json        "latent": "pixel", the camera "pathways", "ray_fov", "prediction_type", ...
+
 Weights are read with safetensors, or ``torch.load(..., weights_only=True)`` for ``.bin``; nothing is
 unpickled. Every shape is checked against the others with an error naming the component.
 """
@@ -20,16 +30,43 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from gen2sm.backbones.zero123 import PROJECTION_LAYOUTS, SCALE_FACTOR, _check_components
-from gen2sm.diffusion import BETA_END, BETA_START, NUM_TRAIN_TIMESTEPS
+from gen2sm.backbones.pathways import check_pathways, input_channels
+from gen2sm.diffusion import ZERO123_DDIM_CONFIG, ZERO123_SCHEDULE_KEYS
 
-__all__ = ["load_zero123_components", "save_zero123", "resolve_folder", "check_scheduler", "PROVENANCE_FILE"]
+__all__ = [
+    "load_zero123_components",
+    "load_pixel_components",
+    "save_zero123",
+    "resolve_folder",
+    "read_provenance",
+    "is_pixel_folder",
+    "check_scheduler",
+    "check_components",
+    "check_pixel_components",
+    "vae_factor",
+    "PROVENANCE_FILE",
+    "SCALE_FACTOR",
+    "CLIP_MEAN",
+    "CLIP_STD",
+    "PROJECTION_LAYOUTS",
+    "LICENSES",
+]
 
+#: Zero123's latent scale: target latents are ``SCALE_FACTOR *`` a VAE posterior sample
+SCALE_FACTOR = 0.18215
+#: OpenAI CLIP normalisation of the image encoder's input
+CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
+CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
+#: folder name -> key prefix of the camera projection in the two hub layouts
+PROJECTION_LAYOUTS = {"cc_projection": "projection", "clip_camera_projection": "proj"}
+#: licence of the weights of each camera flavor (shown in results)
+LICENSES = {"zero123": "MIT (Zero-1-to-3 weights)", "stable_zero123": "sai-nc-community (non-commercial)"}
 PROVENANCE_FILE = "gen2sm.json"
 _HUB_ID = re.compile(r"^[A-Za-z0-9][\w.-]*/[\w.-]+$")
 HOW_TO_GET = (
@@ -67,13 +104,7 @@ def check_scheduler(folder: Path) -> None:
         cfg = json.loads(cfg_path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"scheduler: {cfg_path} is not valid JSON") from exc
-    expected = {
-        "beta_start": BETA_START,
-        "beta_end": BETA_END,
-        "beta_schedule": "scaled_linear",
-        "num_train_timesteps": NUM_TRAIN_TIMESTEPS,
-        "prediction_type": "epsilon",
-    }
+    expected = {k: ZERO123_DDIM_CONFIG[k] for k in ZERO123_SCHEDULE_KEYS}
     bad = []
     for key, want in expected.items():
         if key not in cfg:
@@ -145,9 +176,11 @@ def load_zero123_components(
     from transformers import CLIPVisionModelWithProjection
 
     root = resolve_folder(path)
-    provenance = _read_provenance(root)
-    if provenance.get("latent") == "pixel":
-        return _load_pixel_model(root, provenance, dtype, variant)
+    if read_provenance(root).get("latent") == "pixel":
+        raise ValueError(
+            f"'{root}' holds a pixel-space model (its {PROVENANCE_FILE} says \"latent\": \"pixel\"), not a Zero123 "
+            "model; load it with gen2sm.backbones.pixel.PixelBackbone.from_pretrained"
+        )
     check_scheduler(root)
     for sub in ("unet", "vae", "image_encoder"):
         if not (root / sub / "config.json").is_file():
@@ -171,7 +204,7 @@ def load_zero123_components(
     except (OSError, EnvironmentError) as exc:
         raise ValueError(f"image_encoder: cannot load from {root / 'image_encoder'}: {exc}") from exc
     projection, layout = _load_projection(root, variant, dtype)
-    _check_components(unet, vae, image_encoder, projection)
+    check_components(unet, vae, image_encoder, projection)
     info: dict[str, Any] = {"source": str(root), "projection_layout": layout, "variant": variant}
     prov = root / PROVENANCE_FILE
     if prov.is_file():
@@ -183,8 +216,13 @@ def load_zero123_components(
     return unet, vae, image_encoder, projection, info
 
 
-def _read_provenance(root: Path) -> dict[str, Any]:
-    prov = root / PROVENANCE_FILE
+def read_provenance(root: str | os.PathLike) -> dict[str, Any]:
+    """The folder's ``gen2sm.json`` as a dict (empty if there is none).
+
+    Raises:
+        ValueError: the file is not valid JSON.
+    """
+    prov = Path(root) / PROVENANCE_FILE
     if not prov.is_file():
         return {}
     try:
@@ -194,14 +232,28 @@ def _read_provenance(root: Path) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
-def _load_pixel_model(
-    root: Path, provenance: dict[str, Any], dtype: torch.dtype, variant: str | None
-) -> tuple[Any, None, None, None, dict]:
-    """A pixel-space pathway model (``gen2sm.json`` says ``"latent": "pixel"``): UNet and scheduler only."""
+def is_pixel_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a local folder holding a pixel-space model (``"latent": "pixel"``)."""
+    p = Path(os.path.expanduser(str(path)))
+    return p.is_dir() and read_provenance(p).get("latent") == "pixel"
+
+
+def load_pixel_components(
+    path: str | os.PathLike, dtype: torch.dtype = torch.float32, variant: str | None = None
+) -> tuple[Any, dict[str, Any]]:
+    """Load ``(unet, info)`` of a pixel-space model folder (module docstring).
+
+    ``info`` is the folder's ``gen2sm.json`` plus ``source``, ``variant``, the checked
+    ``pathways`` and the ``scheduler_config`` read from ``scheduler/scheduler_config.json``.
+
+    Raises:
+        ValueError: a missing UNet or scheduler, invalid JSON, unknown pathways, or a prediction
+            type that disagrees between ``gen2sm.json`` and the scheduler.
+    """
     from diffusers import UNet2DConditionModel
 
-    from gen2sm.backbones.pathways import check_pathways
-
+    root = resolve_folder(path)
+    provenance = read_provenance(root)
     if not (root / "unet" / "config.json").is_file():
         raise ValueError(f"unet: {root / 'unet' / 'config.json'} is missing in the pixel-space model folder '{root}'")
     sched_path = root / "scheduler" / "scheduler_config.json"
@@ -226,7 +278,53 @@ def _load_pixel_model(
         raise ValueError(f"unet: cannot load from {root / 'unet'}: {exc}") from exc
     info: dict[str, Any] = {**provenance, "source": str(root), "variant": variant, "pathways": list(pathways),
                             "scheduler_config": sched_cfg}
-    return unet, None, None, None, info
+    return unet, info
+
+
+def vae_factor(vae: Any) -> int:
+    """Downsampling factor of a VAE (8 for Stable Diffusion's)."""
+    return 2 ** (len(vae.config.block_out_channels) - 1)
+
+
+def check_components(unet: Any, vae: Any, image_encoder: Any, projection: torch.nn.Linear) -> None:
+    """Raise a ValueError naming the Zero123 component whose shape does not fit the others."""
+    uc = unet.config
+    if uc.in_channels != 8 or uc.out_channels != 4:
+        raise ValueError(f"unet: Zero123 needs 8 input and 4 output channels, got {uc.in_channels} and {uc.out_channels}")
+    if vae.config.latent_channels != 4:
+        raise ValueError(f"vae: Zero123 needs 4 latent channels, got {vae.config.latent_channels}")
+    factor = getattr(vae.config, "scaling_factor", SCALE_FACTOR)
+    if abs(float(factor) - SCALE_FACTOR) > 1e-6:
+        raise ValueError(f"vae: scaling_factor is {factor}, Zero123 uses {SCALE_FACTOR}")
+    if not isinstance(projection, torch.nn.Linear):
+        raise ValueError(f"projection must be an nn.Linear, got {type(projection).__name__}")
+    clip_dim = int(image_encoder.config.projection_dim)
+    if projection.in_features != clip_dim + 4:
+        raise ValueError(
+            f"camera projection: in_features {projection.in_features} != image_encoder projection_dim {clip_dim} + 4"
+        )
+    cross = uc.cross_attention_dim
+    cross = cross[0] if isinstance(cross, (list, tuple)) else cross
+    if projection.out_features != cross:
+        raise ValueError(f"camera projection: out_features {projection.out_features} != unet cross_attention_dim {cross}")
+
+
+def check_pixel_components(unet: Any, pathways: Sequence[str]) -> None:
+    """Raise a ValueError unless the UNet fits a pixel-space model with these camera pathways."""
+    uc = unet.config
+    want = input_channels(int(uc.out_channels), pathways)
+    if uc.in_channels != want:
+        raise ValueError(
+            f"unet: a pixel-space model with pathways {list(pathways)} needs {want} input channels "
+            f"(x_t {uc.out_channels} + condition {uc.out_channels}{' + rays 6' if 'camera_rays' in pathways else ''}"
+            f"{' + warp 4' if 'camera_warp' in pathways else ''}), got {uc.in_channels}"
+        )
+    film = getattr(uc, "class_embed_type", None) == "projection" and getattr(uc, "projection_class_embeddings_input_dim", None) == 4
+    if ("camera_film" in pathways) != film:
+        raise ValueError(
+            "unet: the 'camera_film' pathway needs class_embed_type='projection' with "
+            "projection_class_embeddings_input_dim=4, and only with that pathway"
+        )
 
 
 def save_zero123(
@@ -276,20 +374,7 @@ def save_zero123(
     if write_scheduler:
         (root / "scheduler").mkdir(exist_ok=True)
         (root / "scheduler" / "scheduler_config.json").write_text(
-            json.dumps(
-                {
-                    "_class_name": "DDIMScheduler",
-                    "num_train_timesteps": NUM_TRAIN_TIMESTEPS,
-                    "beta_start": BETA_START,
-                    "beta_end": BETA_END,
-                    "beta_schedule": "scaled_linear",
-                    "clip_sample": False,
-                    "set_alpha_to_one": False,
-                    "steps_offset": 1,
-                    "prediction_type": "epsilon",
-                },
-                indent=1,
-            )
+            json.dumps({"_class_name": "DDIMScheduler", **ZERO123_DDIM_CONFIG}, indent=1)
         )
     (root / "model_index.json").write_text(
         json.dumps({"_class_name": "Zero1to3StableDiffusionPipeline", "_diffusers_version": "0.42.1",

@@ -1,20 +1,25 @@
-r"""gen2sm's own small Zero123-style model: pixel space, ray maps and camera FiLM, v-prediction.
+r"""The shipped model's definition: architecture, schedule, folder writer and loader.
+
+gen2sm's own small Zero123-style model — pixel space, camera pathways, v-prediction — is run by
+:class:`gen2sm.backbones.pixel.PixelBackbone`; this module defines the one the package ships and
+``gen2sm train`` trains (config ``backbone=shipped``).
 
 What it is (the model card of the shipped weights is ``gen2sm/assets/zero123_tiny/README.md``):
 
 * **pixel space**: the "latent" is the image itself, ``2 x - 1`` at ``32 × 32`` (no VAE, scale 1);
   the condition image enters as ``c_concat`` in the same form;
 * **no CLIP and no cross-attention**: the camera reaches the UNet through the pathways of
-  :mod:`gen2sm.backbones.pathways` — Plücker ray maps concatenated to the input (so the input is
-  ``[x_t (3), condition (3), rays (6)]`` = 12 channels) and FiLM of every ResNet block from Zero123's
-  4-d camera vector (``class_embed_type="projection"``);
+  :mod:`gen2sm.backbones.pathways` — Plücker ray maps and the proxy-sphere warp with its mask
+  concatenated to the input (so the input is ``[x_t (3), condition (3), rays (6), warp (4)]`` = 16
+  channels) and FiLM of every ResNet block from Zero123's 4-d camera vector
+  (``class_embed_type="projection"``);
 * **schedule**: Stable Diffusion's scaled-linear betas rescaled to zero terminal SNR
   (diffusers ``rescale_betas_zero_snr=True``), **v-prediction**; DDIM sampling with "trailing"
   timesteps. ``t = 400`` (the score's timestep) has ``ᾱ ≈ 0.39`` here against 0.42 for Zero123.
 
-It is a diffusers-format folder (``unet/``, ``scheduler/``, ``gen2sm.json``) that
-:meth:`gen2sm.backbones.zero123.Zero123Backbone.from_pretrained` loads by the same code path as the
-real models; the folder's ``gen2sm.json`` declares ``"latent": "pixel"`` and the pathways.
+It is a diffusers-format folder (``unet/``, ``scheduler/``, ``gen2sm.json``; layout in
+:mod:`gen2sm.backbones.zero123_io`) that :meth:`gen2sm.backbones.pixel.PixelBackbone.from_pretrained`
+loads; the folder's ``gen2sm.json`` declares ``"latent": "pixel"`` and the pathways.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from typing import Any
 import torch
 
 from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, WARP_CHANNELS
+from gen2sm.diffusion import ddim_scheduler
 
 __all__ = [
     "TINY_UNET_CONFIG",
@@ -96,12 +102,7 @@ def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, **overrid
 
 def tiny_scheduler(config: dict[str, Any] | None = None) -> Any:
     """A fresh DDIM scheduler of the tiny model (:data:`TINY_SCHEDULER_CONFIG` by default)."""
-    from diffusers import DDIMScheduler
-
-    cfg = dict(TINY_SCHEDULER_CONFIG if config is None else config)
-    cfg.pop("_class_name", None)
-    cfg.pop("_diffusers_version", None)
-    return DDIMScheduler(**cfg)
+    return ddim_scheduler(TINY_SCHEDULER_CONFIG if config is None else config)
 
 
 def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None) -> Path:
@@ -141,13 +142,18 @@ def load_tiny(
     device: torch.device | str = "cpu",
     **kwargs: Any,
 ) -> Any:
-    """Load a tiny-model folder (default: the shipped model) as a :class:`Zero123Backbone`.
+    """Load a tiny-model folder (default: the shipped model) as a :class:`~gen2sm.backbones.pixel.PixelBackbone`.
+
+    Args:
+        path: the folder (``None``: the shipped weights, :func:`shipped_path`).
+        dtype, device: of the UNet (``"auto"`` picks CUDA when available).
+        **kwargs: see :meth:`~gen2sm.backbones.pixel.PixelBackbone.from_pretrained`.
 
     Raises:
         ValueError: the folder is missing (e.g. a source checkout without the shipped weights) or
             is not a pixel-space pathway model.
     """
-    from gen2sm.backbones.zero123 import Zero123Backbone
+    from gen2sm.backbones.pixel import PixelBackbone
 
     folder = shipped_path() if path is None else Path(path)
     if not (folder / "unet" / "config.json").is_file():
@@ -156,7 +162,4 @@ def load_tiny(
             + (" (the shipped weights are missing from this installation; reinstall gen2sm)" if path is None else "")
             + "; train one with `gen2sm train configs/train/zero123_tiny.yaml`"
         )
-    model = Zero123Backbone.from_pretrained(folder, dtype=dtype, device=device, **kwargs)
-    if not model.pixel:
-        raise ValueError(f"'{folder}' is not a pixel-space pathway model (its gen2sm.json lacks \"latent\": \"pixel\")")
-    return model
+    return PixelBackbone.from_pretrained(folder, dtype=dtype, device=device, **kwargs)

@@ -14,7 +14,8 @@ n_views: 64            # N, intermediate views (two-side score)
 n_samples: 2           # M in search stages
 n_samples_refine: 2    # M in refine stages
 refine_iterations: 4   # SGD steps
-refine_lr: 1400.0      # SGD learning rate (each score config sets the value suited to its loss)
+refine_lr: 1400.0      # SGD learning rate (degrees per unit gradient; every score's loss is scaled for it)
+timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores' fixed timesteps (official)
 chunk_rows: 256        # denoiser rows per model call
 grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps their activations)
 seed: 0                # every random draw (noise, generation, posterior samples)

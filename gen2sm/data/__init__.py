@@ -1,4 +1,4 @@
-"""Data for gen2sm: synthetic objects and headless renders (:mod:`gen2sm.data.synthetic`)."""
+"""Data for gen2sm: objects (:mod:`gen2sm.data.meshes`), headless renders (:mod:`gen2sm.data.synthetic`), pairs."""
 
 from gen2sm.data.synthetic import (
     MESH_NAMES,

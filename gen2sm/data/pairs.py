@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from gen2sm import geometry
+from gen2sm._checks import check_positive_int
 
 __all__ = ["SyntheticPair", "synthetic_pairs"]
 
@@ -57,8 +58,7 @@ def synthetic_pairs(
         >>> sorted(int(p.azimuth_difference // 90) for p in pairs)
         [0, 1, 2, 3]
     """
-    if queries_per_object < 1:
-        raise ValueError(f"queries_per_object must be positive, got {queries_per_object}")
+    queries_per_object = check_positive_int(queries_per_object, "queries_per_object")
     for lo, hi in (reference_elevation, query_elevation):
         if not (-90.0 <= lo <= hi <= 90.0):
             raise ValueError(f"elevation ranges must lie within [-90, 90] with lo <= hi, got {(lo, hi)}")

@@ -24,7 +24,7 @@ import torch
 
 from gen2sm.backbones.base import NovelViewBackbone
 
-__all__ = ["PoseSensitivity", "pose_sensitivity", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
+__all__ = ["PoseSensitivity", "pose_sensitivity", "diagnose_objects", "bank_sensitivity", "bank_pairs", "all_bank_pairs", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
 
 DEFAULT_TIMESTEPS = (100, 250, 400, 600, 800)
 DEFAULT_ROTATIONS = (45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
@@ -164,3 +164,62 @@ def bank_pairs(bank, n_pairs: int, seed: int = 0) -> tuple[torch.Tensor, torch.T
         cond.append(a)
         tgt.append(b)
     return torch.as_tensor(cond), torch.as_tensor(tgt)
+
+
+def all_bank_pairs(bank) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every ordered (condition, target) row pair of distinct views of the same object in a view bank."""
+    ci: list[int] = []
+    ti: list[int] = []
+    for o in range(len(bank.objects)):
+        rows = torch.nonzero(bank.object_index == o).flatten().tolist()
+        ci += [a for a in rows for b in rows if a != b]
+        ti += [b for a in rows for b in rows if a != b]
+    return torch.tensor(ci, dtype=torch.int64), torch.tensor(ti, dtype=torch.int64)
+
+
+def diagnose_objects(
+    backbone: NovelViewBackbone,
+    objects: Sequence[str],
+    views: int = 4,
+    seed: int = 123,
+    progress: bool = False,
+    **kwargs,
+) -> PoseSensitivity:
+    """The pose-sensitivity gap on freshly rendered objects: all ordered pairs of ``views`` views each.
+
+    Args:
+        backbone: the model.
+        objects: mesh specs (e.g. ``"procedural:100000"``; :func:`gen2sm.data.synthetic.load_mesh`).
+        views: rendered views per object (at least 2).
+        seed: seed of the viewpoints and of the noise.
+        progress: a progress bar over the renders.
+        **kwargs: more arguments of :func:`pose_sensitivity` (``timesteps``, ``rotations``, ...).
+
+    Raises:
+        ValueError: no objects, or fewer than two views.
+    """
+    from gen2sm.training.data import render_view_bank
+
+    if not objects or int(views) < 2:
+        raise ValueError(f"need at least one object and two views per object, got {len(objects)} objects and {views} views")
+    bank = render_view_bank(list(objects), int(views), seed=seed, progress=progress)
+    ci, ti = all_bank_pairs(bank)
+    return bank_sensitivity(backbone, bank, ci, ti, seed=seed, **kwargs)
+
+
+def bank_sensitivity(backbone: NovelViewBackbone, bank, condition_rows: torch.Tensor, target_rows: torch.Tensor,
+                     **kwargs) -> PoseSensitivity:
+    """:func:`pose_sensitivity` on row pairs of a :class:`~gen2sm.training.data.ViewBank` (true deltas from the bank).
+
+    Args:
+        backbone: the model.
+        bank: the view bank (images and their viewpoints in degrees).
+        condition_rows, target_rows: ``(P,)`` int64 rows of the condition and target views.
+        **kwargs: more arguments of :func:`pose_sensitivity` (``timesteps``, ``seed``, ...).
+    """
+    ci, ti = condition_rows, target_rows
+    return pose_sensitivity(
+        backbone, bank.images[ci].float(), bank.images[ti].float(),
+        torch.deg2rad(bank.elevation[ti] - bank.elevation[ci]), torch.deg2rad(bank.azimuth[ti] - bank.azimuth[ci]),
+        cond_elevation=torch.deg2rad(bank.elevation[ci]), **kwargs,
+    )

@@ -1,54 +1,36 @@
-"""The score interface, the reference state it prepares, and the batched denoiser-residual engine.
+"""The score interfaces: what a score prepares for a reference, and the objective it builds for a query.
 
 * :class:`Score` — ``prepare_reference(backbone, view, elevation) -> ReferenceState`` (the expensive,
-  reusable part) and ``objective(backbone, state, query, purpose) -> Objective``.
+  reusable part; :mod:`gen2sm.scores.state`) and ``objective(backbone, state, query) -> Objective``.
 * :class:`Objective` — a batched function of candidate viewpoints, ``loss[K] = f(elevation[K],
   azimuth[K], d_radius[K])`` in degrees, lower is better, differentiable in its inputs. It is a sum
   over *terms* (intermediate views for the two-side score) so that a refinement can use a subset of
-  terms per step; ``objective.rows`` counts the denoiser rows it has spent.
-* :class:`DenoiserObjective` — the shared engine: every candidate expands into *rows* (one denoiser
-  call on one noisy target each); all rows of all candidates are gathered, chunked into batches of at
-  most ``chunk_rows`` and sent through ``backbone.predict_noise`` — never one call per candidate.
-  Noise and timesteps are fixed per objective and shared by all candidates, terms and directions
-  (common random numbers), so score differences come from the candidate alone.
-* :class:`ReferenceState` — what ``prepare_reference`` computed (generated intermediate views and
-  their encodings), saved as ``state.safetensors`` + ``state.json`` and loaded without unpickling.
+  terms per step; ``rows`` counts the denoiser rows it has spent; ``stage(purpose)`` gives the
+  objective a search strategy of that purpose uses (a refine stage may draw its own fixed noise).
+  It implements the search's :class:`gen2sm.search.base.SearchObjective` protocol.
+* :class:`BackboneScore` — the settings and helpers every shipped score shares (the seed, how the
+  reference is framed for the model, the backbone check). The denoiser-residual scores build on
+  :class:`gen2sm.scores.denoising.DenoisingScore`, which adds the batched engine's settings.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import math
-import os
-import tempfile
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
 
-from gen2sm._checks import as_float_tensor, check_elevation, check_finite
+from gen2sm._checks import check_elevation
 from gen2sm.backbones.base import Condition, NovelViewBackbone
-from gen2sm.diffusion import stratified_timesteps
 from gen2sm.images import View
+from gen2sm.scores.state import ReferenceState, class_path
+from gen2sm.search.base import Terms, autograd_value_and_grad
 
-__all__ = [
-    "Score",
-    "Objective",
-    "DenoiserObjective",
-    "DenoisingScore",
-    "RowBlock",
-    "ReferenceState",
-    "STATE_VERSION",
-]
+__all__ = ["Score", "Objective", "BackboneScore", "Terms", "REFERENCE_INPUTS"]
 
-STATE_VERSION = 1
-
-Terms = Sequence[int] | slice | torch.Tensor | None
+#: how the reference image is framed for the model: the official 220-px generation thumbnail, or
+#: the same framing as the query
+REFERENCE_INPUTS = ("generation", "score")
 
 
 class Objective(ABC):
@@ -73,335 +55,14 @@ class Objective(ABC):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Loss and its gradients with respect to elevation, azimuth and d_radius (all ``(K,)``).
 
-        The default differentiates :meth:`__call__`; :class:`DenoiserObjective` overrides it to
-        back-propagate chunk by chunk so memory stays bounded by ``chunk_rows``.
+        The default differentiates :meth:`__call__`; :class:`~gen2sm.scores.denoising.DenoiserObjective`
+        overrides it to back-propagate chunk by chunk so memory stays bounded by ``chunk_rows``.
         """
-        el, az, dr = _leaf(elevation), _leaf(azimuth), _leaf(d_radius if d_radius is not None else torch.zeros_like(el))
-        loss = self(el, az, dr, terms)
-        g = torch.autograd.grad(loss.sum(), [el, az, dr], allow_unused=True)
-        grads = [torch.zeros_like(x) if gi is None else gi for gi, x in zip(g, (el, az, dr))]
-        return loss.detach(), grads[0], grads[1], grads[2]
+        return autograd_value_and_grad(self, elevation, azimuth, d_radius, terms)
 
     def stage(self, purpose: str) -> Objective:
         """The objective to use for a search stage of the given ``purpose`` ("search"/"refine")."""
         return self
-
-
-def _leaf(x: Any) -> torch.Tensor:
-    return as_float_tensor(x, "candidate", torch.float64).detach().reshape(-1).clone().requires_grad_(True)
-
-
-@dataclasses.dataclass
-class RowBlock:
-    """One family of denoiser rows: ``target[target_index]`` noised with ``noise[sample]`` at
-    ``timesteps[sample]``, conditioned on ``cond[cond_index]`` with camera deltas ``pose(rows)``.
-
-    Attributes:
-        candidate: ``(R,)`` int64, the candidate each row scores.
-        target: ``(Bt, *latent)`` float32 clean target latents.
-        target_index: ``(R,)`` int64 into ``target``.
-        cond: condition with ``Bc`` entries.
-        cond_index: ``(R,)`` int64 into ``cond``.
-        sample: ``(R,)`` int64 index of the (noise, timestep) sample.
-        pose: maps row indices ``(r,)`` to ``(d_elevation, d_azimuth, d_radius, cond_elevation)``,
-            radians, each ``(r,)``; computed per chunk so gradients stay per chunk.
-        weight: factor on each row's loss (``1/M`` averages over the samples).
-    """
-
-    candidate: torch.Tensor
-    target: torch.Tensor
-    target_index: torch.Tensor
-    cond: Condition
-    cond_index: torch.Tensor
-    sample: torch.Tensor
-    pose: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]]
-    weight: float = 1.0
-
-    def __len__(self) -> int:
-        return int(self.candidate.numel())
-
-
-def mse_row_loss(residual: torch.Tensor) -> torch.Tensor:
-    """Mean squared residual of each row: ``(B, ...) -> (B,)``, float32."""
-    return residual.float().pow(2).flatten(1).mean(1)
-
-
-class DenoiserObjective(Objective):
-    """Engine for objectives that are weighted sums of per-row noise-prediction residuals.
-
-    Subclasses implement :meth:`blocks`. Each row's loss is ``row_loss(eps_hat - eps)`` (mean squared
-    residual by default) in float32; a candidate's loss is the weighted sum over its rows.
-
-    Args:
-        backbone: the denoiser.
-        noise: ``(M, *latent)`` float32 noise samples, shared by all candidates and terms.
-        timesteps: ``(M,)`` int64 timesteps, one per sample.
-        chunk_rows: maximum rows per ``predict_noise`` call without gradients.
-        row_loss: reduction of a residual ``(B, *latent)`` to ``(B,)``.
-        n_terms: number of terms of the sum.
-        grad_chunk_rows: maximum rows per call in :meth:`value_and_grad`, whose activations are
-            kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
-    """
-
-    def __init__(
-        self,
-        backbone: NovelViewBackbone,
-        noise: torch.Tensor,
-        timesteps: torch.Tensor,
-        chunk_rows: int,
-        row_loss: Callable[[torch.Tensor], torch.Tensor] = mse_row_loss,
-        n_terms: int = 1,
-        grad_chunk_rows: int | None = None,
-    ) -> None:
-        if chunk_rows < 1 or (grad_chunk_rows is not None and grad_chunk_rows < 1):
-            raise ValueError(f"chunk_rows and grad_chunk_rows must be positive integers, got {chunk_rows}, {grad_chunk_rows}")
-        self.backbone = backbone
-        self.noise = noise
-        self.timesteps = timesteps
-        self.chunk_rows = int(chunk_rows)
-        self.grad_chunk_rows = int(grad_chunk_rows or chunk_rows)
-        self.row_loss = row_loss
-        self.n_terms = int(n_terms)
-        self.rows = 0
-        self.purpose = "search"
-        self._stages: dict[str, DenoiserObjective] = {}
-
-    def _join_stages(self, purpose: str, stages: dict[str, DenoiserObjective] | None = None) -> None:
-        """Register this objective as the ``purpose`` stage of a family sharing encodings."""
-        self.purpose = purpose
-        self._stages = {} if stages is None else stages
-        self._stages[purpose] = self
-
-    def _new_stage(self, purpose: str) -> DenoiserObjective:
-        """A sibling objective for another stage; subclasses that support stages override this."""
-        raise ValueError(f"{type(self).__name__} has no {purpose!r} stage")
-
-    def stage(self, purpose: str) -> DenoiserObjective:
-        if purpose not in self._stages:
-            self._new_stage(purpose)._join_stages(purpose, self._stages)
-        return self._stages[purpose]
-
-    @property
-    def rows_all_stages(self) -> int:
-        """Rows spent by this objective and its sibling stages together."""
-        return sum(s.rows for s in self._stages.values()) if self._stages else self.rows
-
-    @property
-    def n_samples(self) -> int:
-        """Number M of (noise, timestep) samples."""
-        return int(self.noise.shape[0])
-
-    @abstractmethod
-    def blocks(
-        self, elevation: torch.Tensor, azimuth: torch.Tensor, d_radius: torch.Tensor, terms: torch.Tensor
-    ) -> list[RowBlock]:
-        """The row blocks for candidates (degrees, ``(K,)`` float64) and term indices ``(T,)``."""
-
-    # -- public API --------------------------------------------------------------------------------
-    def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
-        el, az, dr, term_idx = self._inputs(elevation, azimuth, d_radius, terms)
-        need_grad = el.requires_grad or az.requires_grad or dr.requires_grad
-        with torch.set_grad_enabled(need_grad and torch.is_grad_enabled()):
-            return self._evaluate(el, az, dr, term_idx, grad_inputs=None)[0]
-
-    def value_and_grad(
-        self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        el, az, dr, term_idx = self._inputs(elevation, azimuth, d_radius, terms)
-        el, az, dr = (x.detach().clone().requires_grad_(True) for x in (el, az, dr))
-        with torch.enable_grad():
-            loss, grads = self._evaluate(el, az, dr, term_idx, grad_inputs=[el, az, dr])
-        assert grads is not None
-        return loss, grads[0], grads[1], grads[2]
-
-    # -- internals ---------------------------------------------------------------------------------
-    def _inputs(
-        self, elevation: Any, azimuth: Any, d_radius: Any, terms: Terms
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
-        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
-        if el.shape != az.shape:
-            raise ValueError(f"elevation and azimuth must have the same length, got {el.numel()} and {az.numel()}")
-        if el.numel() == 0:
-            raise ValueError("no candidates given: elevation and azimuth are empty")
-        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
-        if dr.shape != el.shape:
-            raise ValueError(f"d_radius must have one value per candidate, got {dr.numel()} for {el.numel()}")
-        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
-            check_finite(x.detach(), name)
-        return el, az, dr, self._terms(terms)
-
-    def _terms(self, terms: Terms) -> torch.Tensor:
-        if terms is None:
-            return torch.arange(self.n_terms)
-        if isinstance(terms, slice):
-            return torch.arange(self.n_terms)[terms]
-        idx = torch.as_tensor(terms, dtype=torch.int64).reshape(-1)
-        if idx.numel() == 0:
-            raise ValueError("terms is empty; pass None to use all terms")
-        if int(idx.min()) < 0 or int(idx.max()) >= self.n_terms:
-            raise ValueError(f"terms must be indices in [0, {self.n_terms}), got {idx.tolist()}")
-        return idx
-
-    def _evaluate(
-        self,
-        el: torch.Tensor,
-        az: torch.Tensor,
-        dr: torch.Tensor,
-        terms: torch.Tensor,
-        grad_inputs: list[torch.Tensor] | None,
-    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
-        K = el.numel()
-        device = self.noise.device
-        loss = torch.zeros(K, dtype=torch.float64)
-        grads = [torch.zeros_like(x) for x in grad_inputs] if grad_inputs is not None else None
-        step = self.grad_chunk_rows if grad_inputs is not None else self.chunk_rows
-        for block in self.blocks(el, az, dr, terms):
-            for start in range(0, len(block), step):
-                rows = torch.arange(start, min(start + step, len(block)))
-                contrib = self._chunk(block, rows, device, K)
-                if grad_inputs is not None:
-                    g = torch.autograd.grad(contrib.sum(), grad_inputs, allow_unused=True)
-                    for acc, gi in zip(grads, g):  # type: ignore[arg-type]
-                        if gi is not None:
-                            acc += gi
-                    loss += contrib.detach()
-                else:
-                    loss = loss + contrib
-        return loss, grads
-
-    def _chunk(self, block: RowBlock, rows: torch.Tensor, device: torch.device, K: int) -> torch.Tensor:
-        sample = block.sample[rows].to(device)
-        eps = self.noise.index_select(0, sample)
-        t = self.timesteps.to(device).index_select(0, sample)
-        x0 = block.target.index_select(0, block.target_index[rows].to(block.target.device))
-        x_t = self.backbone.add_noise(x0, eps, t)
-        cond = block.cond.select(block.cond_index[rows])
-        d_el, d_az, d_r, c_el = block.pose(rows)
-        cast = dict(device=device, dtype=torch.float32)
-        pred = self.backbone.predict_noise(
-            x_t,
-            t,
-            cond,
-            d_el.to(**cast),
-            d_az.to(**cast),
-            d_r.to(**cast),
-            None if c_el is None else c_el.to(**cast),
-        )
-        per_row = self.row_loss(pred.float() - eps.float()).double().cpu()
-        self.rows += int(rows.numel())
-        return torch.zeros(K, dtype=torch.float64).index_add(0, block.candidate[rows], per_row * block.weight)
-
-
-@dataclasses.dataclass
-class ReferenceState:
-    """Everything a score prepared for one reference image, reused by every query.
-
-    Attributes:
-        reference: the reference :class:`View`.
-        elevation: reference elevation used, degrees.
-        score: class path of the score that made the state.
-        backbone: identity of the backbone that made it (:meth:`NovelViewBackbone.identity`).
-        tensors: score-specific tensors (e.g. ``views.image``, ``views.x0``, ``views.cond.*``).
-        info: score-specific JSON-serialisable data (e.g. intermediate viewpoints, settings).
-    """
-
-    reference: View
-    elevation: float
-    score: str
-    backbone: dict
-    tensors: dict[str, torch.Tensor]
-    info: dict
-
-    def check(self, backbone: NovelViewBackbone, score: Score) -> None:
-        """Raise if this state was made by another kind of score or another backbone."""
-        name = _class_path(score)
-        if self.score != name:
-            raise ValueError(f"this reference state was prepared by score {self.score}, not {name}; prepare it again")
-        if self.backbone != backbone.identity():
-            raise ValueError(
-                "this reference state was prepared with another backbone "
-                f"({self.backbone}) than the current one ({backbone.identity()}); prepare it again"
-            )
-
-    def save(self, folder: str | os.PathLike) -> Path:
-        """Write ``state.safetensors``, ``state.json`` (and a contact sheet of the views) to ``folder``.
-
-        Files are written to temporary names first and renamed, so an interrupted save never leaves
-        a half-written state behind.
-        """
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        tensors = {"reference." + k: v for k, v in self.reference.state_tensors("").items()}
-        tensors.update({"state." + k: v.detach().cpu().contiguous() for k, v in self.tensors.items()})
-        info = {
-            "version": STATE_VERSION,
-            "score": self.score,
-            "backbone": self.backbone,
-            "elevation": self.elevation,
-            "reference": self.reference.state_info(),
-            "info": self.info,
-        }
-        _atomic_write(folder / "state.safetensors", lambda p: save_file(tensors, str(p)))
-        _atomic_write(folder / "state.json", lambda p: p.write_text(json.dumps(info, indent=1)))
-        if "views.image" in self.tensors:
-            _atomic_write(folder / "intermediate_views.png", lambda p: _contact_sheet(self.tensors["views.image"], p))
-        return folder
-
-    @classmethod
-    def load(cls, folder: str | os.PathLike) -> ReferenceState:
-        """Load a state saved by :meth:`save` (safetensors + JSON only; nothing is unpickled)."""
-        folder = Path(folder)
-        jpath, tpath = folder / "state.json", folder / "state.safetensors"
-        if not jpath.is_file() or not tpath.is_file():
-            raise ValueError(f"'{folder}' is not a reference state folder (state.json and state.safetensors missing)")
-        try:
-            info = json.loads(jpath.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"'{jpath}' is not valid JSON: {exc}") from exc
-        if info.get("version") != STATE_VERSION:
-            raise ValueError(f"'{folder}' has state version {info.get('version')}, expected {STATE_VERSION}")
-        tensors = load_file(str(tpath))
-        ref = View.from_state({k[len("reference.") :]: v for k, v in tensors.items() if k.startswith("reference.")}, info["reference"], "")
-        state = {k[len("state.") :]: v for k, v in tensors.items() if k.startswith("state.")}
-        return cls(
-            reference=ref,
-            elevation=float(info["elevation"]),
-            score=info["score"],
-            backbone=info["backbone"],
-            tensors=state,
-            info=info["info"],
-        )
-
-
-def _atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def _contact_sheet(images: torch.Tensor, path: Path, max_cols: int = 8) -> None:
-    from PIL import Image
-
-    imgs = images if images.dtype == torch.uint8 else (images.clamp(0, 1) * 255).round().to(torch.uint8)
-    n, _, h, w = imgs.shape
-    cols = min(max_cols, n)
-    rows = math.ceil(n / cols)
-    sheet = np.full((rows * h, cols * w, 3), 255, dtype=np.uint8)
-    for i in range(n):
-        r, c = divmod(i, cols)
-        sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = imgs[i].permute(1, 2, 0).cpu().numpy()
-    Image.fromarray(sheet).save(path, format="PNG")
-
-
-def _class_path(obj: Any) -> str:
-    cls = type(obj)
-    return f"{cls.__module__}.{cls.__qualname__}"
 
 
 class Score(ABC):
@@ -414,103 +75,35 @@ class Score(ABC):
         """Compute the reusable reference state of ``view`` at ``elevation`` (degrees)."""
 
     @abstractmethod
-    def objective(
-        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
-    ) -> Objective:
-        """The objective for ``query`` against ``state`` (``purpose``: "search" or "refine")."""
+    def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> Objective:
+        """The objective for ``query`` against ``state``: its search stage (``.stage("refine")`` for refinement)."""
 
     def config(self) -> dict:
         """JSON-serialisable settings of this score, recorded in reference states and results."""
         return {}
 
 
-class DenoisingScore(Score):
-    """Shared settings and helpers of the denoiser-residual scores.
+class BackboneScore(Score):
+    """Shared settings and helpers of scores that condition a backbone on the reference image.
 
     Args:
-        n_samples: M, the (noise, timestep) samples per term in search stages.
-        n_samples_refine: M in refine stages (a fresh, fixed noise draw; official: 2).
-        timestep_range: fractions ``(lo, hi)`` of the schedule for the stratified timesteps.
-        chunk_rows: maximum denoiser rows per model call.
-        grad_chunk_rows: maximum rows per model call when gradients are needed (refinement).
         reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
     """
 
-    def __init__(
-        self,
-        n_samples: int = 2,
-        n_samples_refine: int = 2,
-        timestep_range: Sequence[float] = (0.4, 0.43),
-        chunk_rows: int = 256,
-        grad_chunk_rows: int = 32,
-        reference_input: str = "generation",
-        seed: int = 0,
-    ) -> None:
-        for name, value in (
-            ("n_samples", n_samples), ("n_samples_refine", n_samples_refine), ("chunk_rows", chunk_rows), ("grad_chunk_rows", grad_chunk_rows)
-        ):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if reference_input not in ("generation", "score"):
+    def __init__(self, reference_input: str = "generation", seed: int = 0) -> None:
+        if reference_input not in REFERENCE_INPUTS:
             raise ValueError(f"reference_input must be 'generation' or 'score', got {reference_input!r}")
-        self.n_samples = int(n_samples)
-        self.n_samples_refine = int(n_samples_refine)
-        self.timestep_range = (float(timestep_range[0]), float(timestep_range[1]))
-        stratified_timesteps(1, self.timestep_range)  # validates the range
-        self.chunk_rows = int(chunk_rows)
-        self.grad_chunk_rows = int(grad_chunk_rows)
         self.reference_input = reference_input
         self.seed = int(seed)
 
     def config(self) -> dict:
-        return {
-            "n_samples": self.n_samples,
-            "n_samples_refine": self.n_samples_refine,
-            "timestep_range": list(self.timestep_range),
-            "reference_input": self.reference_input,
-            "seed": self.seed,
-        }
+        return {"reference_input": self.reference_input, "seed": self.seed}
 
-    def row_loss(self, residual: torch.Tensor) -> torch.Tensor:
-        """Per-row loss of a noise residual ``(B, *latent) -> (B,)``: the mean squared residual.
-
-        Override in a subclass for a robust or weighted variant (see ``examples/``).
-        """
-        return mse_row_loss(residual)
-
-    # -- helpers for subclasses --------------------------------------------------------------------
     def generator(self, offset: int) -> torch.Generator:
         """A CPU generator seeded with ``seed + offset`` (one stream per kind of draw)."""
         return torch.Generator().manual_seed(self.seed + offset)
-
-    def samples(self, backbone: NovelViewBackbone, purpose: str) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fixed noise ``(M, *latent)`` float32 on the backbone's device and timesteps ``(M,)``."""
-        if purpose not in ("search", "refine"):
-            raise ValueError(f"purpose must be 'search' or 'refine', got {purpose!r}")
-        m = self.n_samples if purpose == "search" else self.n_samples_refine
-        shape = (m, *backbone.capabilities.latent_shape)
-        noise = torch.randn(shape, generator=self.generator(100 if purpose == "search" else 101), dtype=torch.float32)
-        return noise.to(backbone.device), stratified_timesteps(m, self.timestep_range)
-
-    def encoded_reference(self, backbone: NovelViewBackbone, view: View, elevation: float) -> ReferenceState:
-        """A reference state holding only the reference's encoding (``reference.cond.*``).
-
-        What scores that generate nothing ahead of the query need (one-side, generate-and-match).
-        """
-        self.check_backbone(backbone)
-        check_elevation(elevation, "reference elevation")
-        with torch.no_grad():
-            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
-        return ReferenceState(
-            reference=view.with_elevation(float(elevation)),
-            elevation=float(elevation),
-            score=_class_path(self),
-            backbone=backbone.identity(),
-            tensors=cond.state_tensors("reference.cond."),
-            info={"config": self.config()},
-        )
 
     def reference_image(self, view: View) -> torch.Tensor:
         """The reference image fed to the model, ``(1, 3, S, S)``."""
@@ -527,28 +120,29 @@ class DenoisingScore(Score):
                 "the denoiser-residual scores need a single-view backbone with continuous relative poses"
             )
 
-    @staticmethod
-    def encode_chunked(
-        backbone: NovelViewBackbone, images: torch.Tensor, meta: Sequence[Mapping] | None, batch: int
-    ) -> Condition:
-        """``backbone.encode`` in chunks of ``batch`` images."""
-        parts = [
-            backbone.encode(images[i : i + batch], None if meta is None else meta[i : i + batch])
-            for i in range(0, images.shape[0], batch)
-        ]
-        return Condition.cat(parts)
+    def new_state(self, backbone: NovelViewBackbone, view: View, elevation: float, tensors: dict, info: dict | None = None) -> ReferenceState:
+        """A :class:`ReferenceState` made by this score and ``backbone`` (settings recorded in ``info["config"]``)."""
+        return ReferenceState(
+            reference=view.with_elevation(float(elevation)),
+            elevation=float(elevation),
+            score=class_path(self),
+            backbone=backbone.identity(),
+            tensors=tensors,
+            info={**(info or {}), "config": self.config()},
+        )
 
-    @staticmethod
-    def encode_target_chunked(
-        backbone: NovelViewBackbone,
-        images: torch.Tensor,
-        meta: Sequence[Mapping] | None,
-        batch: int,
-        generator: torch.Generator,
-    ) -> torch.Tensor:
-        """``backbone.encode_target`` in chunks of ``batch`` images (one generator for all)."""
-        parts = [
-            backbone.encode_target(images[i : i + batch], generator, None if meta is None else meta[i : i + batch])
-            for i in range(0, images.shape[0], batch)
-        ]
-        return torch.cat(parts, 0)
+    def encoded_reference(self, backbone: NovelViewBackbone, view: View, elevation: float) -> ReferenceState:
+        """A reference state holding only the reference's encoding (``reference.cond.*``).
+
+        What scores that generate nothing ahead of the query need (one-side, generate-and-match).
+        """
+        self.check_backbone(backbone)
+        check_elevation(elevation, "reference elevation")
+        with torch.no_grad():
+            cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
+        return self.new_state(backbone, view, elevation, cond.state_tensors("reference.cond."))
+
+    def reference_condition(self, backbone: NovelViewBackbone, state: ReferenceState) -> Condition:
+        """The reference's encoding stored by :meth:`encoded_reference`, on the backbone's device."""
+        return Condition.from_state(state.tensors, "reference.cond.").to(backbone.device)
+

@@ -16,20 +16,20 @@ with ``search=grid`` or CMA-ES, never SGD refinement.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import torch
 
-from gen2sm._checks import as_float_tensor, check_finite
+from gen2sm._checks import as_float_tensor, check_finite, check_positive_int
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
-from gen2sm.scores.base import DenoisingScore, Objective, ReferenceState, Terms
+from gen2sm.scores.base import BackboneScore, Objective, Terms
+from gen2sm.scores.state import ReferenceState
 
 __all__ = ["GenerateMatchScore", "GenerateMatchObjective"]
 
 
-class GenerateMatchScore(DenoisingScore):
+class GenerateMatchScore(BackboneScore):
     """Generate-and-match score (see the module docstring).
 
     Args:
@@ -38,8 +38,6 @@ class GenerateMatchScore(DenoisingScore):
         batch_size: candidates generated per sampler batch.
         reference_input: ``"generation"`` or ``"score"`` framing of the reference fed to the model.
         seed: seed of the shared starting noise and of the query's target encoding.
-        timestep_range: accepted so that presets can set it for every score; unused (generation
-            runs the whole sampler).
     """
 
     def __init__(
@@ -49,16 +47,13 @@ class GenerateMatchScore(DenoisingScore):
         batch_size: int = 32,
         reference_input: str = "generation",
         seed: int = 0,
-        timestep_range: Sequence[float] = (0.4, 0.43),
     ) -> None:
-        super().__init__(n_samples=1, n_samples_refine=1, reference_input=reference_input, seed=seed, timestep_range=timestep_range)
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"steps must be a positive integer, got {steps!r}")
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        super().__init__(reference_input=reference_input, seed=seed)
+        self.steps = check_positive_int(steps, "steps", integral_floats=False)
+        self.batch_size = check_positive_int(batch_size, "batch_size", integral_floats=False)
         if not guidance >= 1.0:
             raise ValueError(f"guidance must be >= 1, got {guidance}")
-        self.steps, self.guidance, self.batch_size = int(steps), float(guidance), int(batch_size)
+        self.guidance = float(guidance)
 
     def config(self) -> dict:
         return {"steps": self.steps, "guidance": self.guidance, "reference_input": self.reference_input, "seed": self.seed}
@@ -74,16 +69,14 @@ class GenerateMatchScore(DenoisingScore):
         """Encode the reference as a condition; ``tensors`` holds ``reference.cond.*``."""
         return self.encoded_reference(backbone, view, elevation)
 
-    def objective(
-        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
-    ) -> GenerateMatchObjective:
+    def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> GenerateMatchObjective:
         """The generate-and-match objective of ``query`` against ``state``."""
         self.check_backbone(backbone)
         state.check(backbone, self)
         device = backbone.device
         with torch.no_grad():
             q_x0 = backbone.encode_target(query.image[None].to(device), self.generator(2), [query.meta]).float()
-        ref_cond = Condition.from_state(state.tensors, "reference.cond.").to(device)
+        ref_cond = self.reference_condition(backbone, state)
         noise = torch.randn((1, *backbone.capabilities.latent_shape), generator=self.generator(100), dtype=torch.float32)
         return GenerateMatchObjective(self, backbone, ref_cond, state.elevation, q_x0, noise, state.reference.meta)
 
@@ -122,12 +115,8 @@ class GenerateMatchObjective(Objective):
         dev = self.backbone.device
         s = self.score
         with torch.no_grad():
-            out = self.backbone.generate(
-                self.reference_cond.select(torch.zeros(k, dtype=torch.int64)),
-                torch.deg2rad(el - self.reference_elevation).float().to(dev),
-                torch.deg2rad(az).float().to(dev),
-                dr.float().to(dev),
-                cond_elevation=torch.full((k,), float(torch.deg2rad(torch.tensor(self.reference_elevation))), device=dev),
+            out = self.backbone.generate_at(
+                self.reference_cond, self.reference_elevation, el, az, d_radius=dr,
                 steps=s.steps, guidance=s.guidance, eta=0.0, batch_size=s.batch_size,
                 initial_noise=self.noise.expand(k, *self.noise.shape[1:]).contiguous(),
                 generator=s.generator(100),

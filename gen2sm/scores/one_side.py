@@ -4,7 +4,13 @@ For a candidate query viewpoint :math:`(\theta_q, \phi_q)`: noise the query late
 fixed (noise, timestep) samples and predict the noise conditioned on the **reference** with the
 candidate's delta :math:`(\theta_q - \theta_r, \phi_q, \Delta r)`; the loss is the mean squared
 residual averaged over the samples. Nothing is generated, so the reference state holds only the
-reference's encoding. This is the baseline the two-side score improves on under large viewpoint
+reference's encoding.
+
+**Learning rate.** The loss is one mean-squared residual, where an official two-side refinement step
+sums 64 (32 intermediate views × 2 directions), so ``score=one_side`` sets the refinement's learning
+rate to ``1400 × 64`` (its config). The angle steps would be the same with the loss scaled ×64 and the
+official rate, but the radius step (``lr_radius = 1``) would grow 64×, so the scale stays in the
+config, where the search settings are. This is the baseline the two-side score improves on under large viewpoint
 changes, where a single generation from the reference degrades.
 """
 
@@ -16,7 +22,8 @@ import torch
 
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
-from gen2sm.scores.base import DenoiserObjective, DenoisingScore, ReferenceState, RowBlock
+from gen2sm.scores.denoising import DenoiserObjective, DenoisingScore, RowBlock
+from gen2sm.scores.state import ReferenceState
 
 __all__ = ["OneSideScore", "OneSideObjective"]
 
@@ -25,7 +32,7 @@ class OneSideScore(DenoisingScore):
     """Naive one-side residual score (see the module docstring).
 
     Args:
-        **kwargs: see :class:`~gen2sm.scores.base.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
+        **kwargs: see :class:`~gen2sm.scores.denoising.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
     """
 
     def prepare_reference(
@@ -34,17 +41,15 @@ class OneSideScore(DenoisingScore):
         """Encode the reference as a condition; ``tensors`` holds ``reference.cond.*``."""
         return self.encoded_reference(backbone, view, elevation)
 
-    def objective(
-        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
-    ) -> OneSideObjective:
-        """The one-side objective of ``query`` against the prepared reference ``state``."""
+    def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> OneSideObjective:
+        """The one-side objective of ``query`` against the prepared reference ``state`` (its search stage)."""
         self.check_backbone(backbone)
         state.check(backbone, self)
         device = backbone.device
         with torch.no_grad():
             q_x0 = backbone.encode_target(query.image[None].to(device), self.generator(2), [query.meta]).float()
-        ref_cond = Condition.from_state(state.tensors, "reference.cond.").to(device)
-        return OneSideObjective(self, backbone, ref_cond, state.elevation, q_x0, purpose)
+        ref_cond = self.reference_condition(backbone, state)
+        return OneSideObjective(self, backbone, ref_cond, state.elevation, q_x0, "search")
 
 
 class OneSideObjective(DenoiserObjective):

@@ -29,10 +29,11 @@ from typing import Any
 import torch
 
 from gen2sm import geometry
-from gen2sm._checks import check_elevation
+from gen2sm._checks import check_elevation, check_positive_int
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
-from gen2sm.scores.base import DenoiserObjective, DenoisingScore, ReferenceState, RowBlock, _class_path
+from gen2sm.scores.denoising import DenoiserObjective, DenoisingScore, RowBlock
+from gen2sm.scores.state import IntermediateViews, ReferenceState
 
 __all__ = ["TwoSideScore", "TwoSideObjective", "DIRECTIONS"]
 
@@ -55,7 +56,7 @@ class TwoSideScore(DenoisingScore):
         generation: keyword arguments of ``backbone.generate`` for the intermediate views
             (official: ``steps=50, guidance=3.0, eta=1.0``; ``batch_size`` is the generation batch).
         encode_batch: images per encoder call when encoding the intermediate views.
-        **kwargs: see :class:`~gen2sm.scores.base.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
+        **kwargs: see :class:`~gen2sm.scores.denoising.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
     """
 
     def __init__(
@@ -68,9 +69,7 @@ class TwoSideScore(DenoisingScore):
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if isinstance(n_views, bool) or not isinstance(n_views, int) or n_views < 1:
-            raise ValueError(f"n_views must be a positive integer, got {n_views!r}")
-        self.n_views = n_views
+        self.n_views = check_positive_int(n_views, "n_views", integral_floats=False)
         self.directions = _check_direction(directions, "directions")
         self.directions_refine = _check_direction(directions_refine, "directions_refine")
         self.generation = {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32, **dict(generation or {})}
@@ -98,29 +97,18 @@ class TwoSideScore(DenoisingScore):
             progress: show a progress bar over the generation.
 
         Returns:
-            A :class:`ReferenceState` with tensors ``views.image`` (uint8 ``(N, 3, S, S)``),
-            ``views.x0`` (float32 target latents) and ``views.cond.*`` (condition tensors), and the
-            intermediate viewpoints in ``info["views"]``.
+            A :class:`ReferenceState` whose :attr:`~ReferenceState.views` are the intermediate views
+            (stored as ``views.image`` uint8 ``(N, 3, S, S)``, ``views.x0`` float32 target latents,
+            ``views.cond.*`` condition tensors, and the viewpoints in ``info["views"]``).
         """
         self.check_backbone(backbone)
         check_elevation(elevation, "reference elevation")
         elevation = float(elevation)
         v_el, v_az = geometry.fibonacci_viewpoints(self.n_views)
         ref_cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
-        n = self.n_views
-        d_el = torch.deg2rad(v_el - elevation)
-        d_az = torch.deg2rad(v_az)
-        gen_kwargs = dict(self.generation)
         with torch.no_grad():
-            out = backbone.generate(
-                ref_cond.select(torch.zeros(n, dtype=torch.int64)),
-                d_el.float().to(backbone.device),
-                d_az.float().to(backbone.device),
-                torch.zeros(n, device=backbone.device),
-                cond_elevation=torch.full((n,), float(torch.deg2rad(torch.tensor(elevation))), device=backbone.device),
-                generator=self.generator(0),
-                progress=progress,
-                **gen_kwargs,
+            out = backbone.generate_at(
+                ref_cond, elevation, v_el, v_az, generator=self.generator(0), progress=progress, **self.generation
             )
             # Views are stored as 8-bit images, as the official code re-reads them from PNG files.
             images_u8 = (out.images.float().clamp(0, 1) * 255).round().to(torch.uint8).cpu()
@@ -129,26 +117,12 @@ class TwoSideScore(DenoisingScore):
             x0 = self.encode_target_chunked(
                 backbone, images.to(backbone.device), out.meta, self.encode_batch, self.generator(1)
             )
-        tensors = {"views.image": images_u8, "views.x0": x0.float().cpu()}
-        tensors.update(cond.state_tensors("views.cond."))
-        info = {
-            "views": {"elevation": v_el.tolist(), "azimuth": v_az.tolist(), "meta": out.meta},
-            "config": self.config(),
-        }
-        return ReferenceState(
-            reference=view.with_elevation(elevation),
-            elevation=elevation,
-            score=_class_path(self),
-            backbone=backbone.identity(),
-            tensors=tensors,
-            info=info,
-        )
+        views = IntermediateViews(v_el, v_az, images_u8, x0.float().cpu(), cond, out.meta)
+        return self.new_state(backbone, view, elevation, views.state_tensors(), {"views": views.state_info()})
 
     # -- query side --------------------------------------------------------------------------------
-    def objective(
-        self, backbone: NovelViewBackbone, state: ReferenceState, query: View, purpose: str = "search"
-    ) -> TwoSideObjective:
-        """The two-side objective of ``query`` against the prepared reference ``state``."""
+    def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> TwoSideObjective:
+        """The two-side objective of ``query`` against the prepared reference ``state`` (its search stage)."""
         self.check_backbone(backbone)
         state.check(backbone, self)
         if state.info["config"]["n_views"] != self.n_views:
@@ -161,20 +135,7 @@ class TwoSideScore(DenoisingScore):
             q_img = query.image[None].to(device)
             q_cond = backbone.encode(q_img, [query.meta])
             q_x0 = backbone.encode_target(q_img, self.generator(2), [query.meta]).float()
-        views = _ViewSet(
-            elevation=torch.tensor(state.info["views"]["elevation"], dtype=torch.float64),
-            azimuth=torch.tensor(state.info["views"]["azimuth"], dtype=torch.float64),
-            x0=state.tensors["views.x0"].to(device).float(),
-            cond=Condition.from_state(state.tensors, "views.cond.").to(device),
-        )
-        return TwoSideObjective(self, backbone, views, q_cond, q_x0, purpose)
-
-
-class _ViewSet:
-    """The intermediate views of a reference state, on the backbone's device."""
-
-    def __init__(self, elevation: torch.Tensor, azimuth: torch.Tensor, x0: torch.Tensor, cond: Condition) -> None:
-        self.elevation, self.azimuth, self.x0, self.cond = elevation, azimuth, x0, cond
+        return TwoSideObjective(self, backbone, state.views.to(device), q_cond, q_x0, "search")
 
 
 class TwoSideObjective(DenoiserObjective):
@@ -188,7 +149,7 @@ class TwoSideObjective(DenoiserObjective):
         self,
         score: TwoSideScore,
         backbone: NovelViewBackbone,
-        views: _ViewSet,
+        views: IntermediateViews,
         query_cond: Condition,
         query_x0: torch.Tensor,
         purpose: str,
@@ -207,7 +168,7 @@ class TwoSideObjective(DenoiserObjective):
     def blocks(
         self, elevation: torch.Tensor, azimuth: torch.Tensor, d_radius: torch.Tensor, terms: torch.Tensor
     ) -> list[RowBlock]:
-        K, T, M = elevation.numel(), terms.numel(), self.n_samples
+        K, M = elevation.numel(), self.n_samples
         kk, ii, jj = (
             g.reshape(-1)
             for g in torch.meshgrid(torch.arange(K), terms, torch.arange(M), indexing="ij")

@@ -1,28 +1,127 @@
 """The search-strategy interface and its result type.
 
 A :class:`SearchStrategy` minimises an objective over candidate viewpoints ``(elevation, azimuth)``
-in degrees; it knows nothing about diffusion. The objective is any callable
-``f(elevation[K], azimuth[K], d_radius[K] | None, terms=None) -> loss[K]`` (a
-:class:`gen2sm.scores.base.Objective` in practice); gradient strategies also use its
-``value_and_grad`` and ``n_terms``. Every evaluation is recorded in the result's ``trace``, and
-``rows`` counts the denoiser rows spent (the objective's ``rows`` counter, if it has one).
+in degrees; it knows nothing about diffusion. What it needs of the objective is the
+:class:`SearchObjective` protocol: the batched loss ``f(elevation[K], azimuth[K], d_radius[K] | None,
+terms=None) -> loss[K]``, its gradients (``value_and_grad``), the number of terms of the sum
+(``n_terms``), the denoiser rows spent so far (``rows``) and the objective of a stage
+(``stage(purpose)``). A :class:`gen2sm.scores.base.Objective` implements it; any other callable is
+adapted once at the strategy's boundary (:func:`as_search_objective`: autograd gradients, one term,
+its own ``rows``/``n_terms``/``stage`` where it has them). Every evaluation is recorded in the
+result's ``trace``, and ``rows`` counts the denoiser rows spent.
 
 Strategies chain: the result of one is the ``init`` of the next (:class:`gen2sm.search.Chain`).
-Each strategy declares its ``purpose`` ("search" or "refine"); an objective with a ``stage()``
-method is asked for the matching stage (e.g. the refine stage draws its own fixed noise).
+Each strategy declares its ``purpose`` ("search" or "refine") and runs on
+``objective.stage(purpose)`` (e.g. the refine stage draws its own fixed noise).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from abc import ABC, abstractmethod
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 
-from gen2sm._checks import check_elevation, check_finite
+from gen2sm._checks import as_float_tensor, check_elevation, check_finite
 
-__all__ = ["Bounds", "Candidate", "Evaluation", "SearchResult", "SearchStrategy"]
+__all__ = [
+    "Bounds", "Candidate", "Evaluation", "SearchResult", "SearchStrategy", "SearchObjective", "Terms",
+    "as_search_objective", "autograd_value_and_grad",
+]
+
+#: which terms of an objective's sum to evaluate: all (``None``), a slice, or indices
+Terms = Sequence[int] | slice | torch.Tensor | None
+
+
+@runtime_checkable
+class SearchObjective(Protocol):
+    """What a search strategy needs of an objective (structural: nothing to inherit).
+
+    Attributes:
+        n_terms: number of summands of the loss (e.g. intermediate views); ``terms=`` selects some.
+        rows: denoiser rows spent so far (a strategy reports the difference).
+    """
+
+    n_terms: int
+    rows: int
+
+    def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
+        """Loss of each candidate ``(K,)`` (degrees in, lower is better)."""
+        ...
+
+    def value_and_grad(
+        self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Loss and its gradients with respect to elevation, azimuth and d_radius, each ``(K,)``."""
+        ...
+
+    def stage(self, purpose: str) -> SearchObjective:
+        """The objective of a stage of this ``purpose`` (``"search"`` or ``"refine"``)."""
+        ...
+
+
+def _leaf(x: Any) -> torch.Tensor:
+    return as_float_tensor(x, "candidate", torch.float64).detach().reshape(-1).clone().requires_grad_(True)
+
+
+def autograd_value_and_grad(
+    fn: Callable[..., Any], elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Loss ``fn(el, az, dr, terms=terms)`` and its gradients by autograd (zeros where unused), float64 ``(K,)``."""
+    el, az = _leaf(elevation), _leaf(azimuth)
+    dr = _leaf(d_radius if d_radius is not None else torch.zeros_like(el))
+    loss = torch.as_tensor(fn(el, az, dr, terms=terms))
+    g = torch.autograd.grad(loss.sum(), [el, az, dr], allow_unused=True)
+    grads = [torch.zeros_like(x) if gi is None else gi for gi, x in zip(g, (el, az, dr))]
+    return loss.detach(), grads[0], grads[1], grads[2]
+
+
+class _CallableObjective:
+    """A plain callable seen through the :class:`SearchObjective` protocol (see :func:`as_search_objective`)."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn = fn
+
+    @property
+    def rows(self) -> int:
+        return int(getattr(self.fn, "rows", 0))
+
+    @property
+    def n_terms(self) -> int:
+        return int(getattr(self.fn, "n_terms", 1))
+
+    def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
+        return self.fn(elevation, azimuth, d_radius, terms=terms)
+
+    def value_and_grad(
+        self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        grad = getattr(self.fn, "value_and_grad", None)
+        if callable(grad):
+            return grad(elevation, azimuth, d_radius, terms=terms)
+        return autograd_value_and_grad(self.fn, elevation, azimuth, d_radius, terms)
+
+    def stage(self, purpose: str) -> SearchObjective:
+        stage = getattr(self.fn, "stage", None)
+        return as_search_objective(stage(purpose)) if callable(stage) else self
+
+
+def as_search_objective(objective: Any) -> SearchObjective:
+    """``objective`` itself if it implements :class:`SearchObjective`, else an adapter around a callable.
+
+    The adapter differentiates the callable by autograd and uses its ``rows``, ``n_terms``,
+    ``value_and_grad`` and ``stage`` where it has them (0, 1, autograd and itself otherwise).
+
+    Raises:
+        ValueError: ``objective`` is not callable.
+    """
+    if isinstance(objective, SearchObjective):
+        return objective
+    if not callable(objective):
+        raise ValueError(f"the objective must be callable as f(elevation, azimuth, d_radius, terms=...), got {type(objective).__name__}")
+    return _CallableObjective(objective)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,11 +207,6 @@ class SearchResult:
         return Candidate(self.elevation, self.azimuth, self.d_radius)
 
 
-def rows_of(objective: Any) -> int:
-    """The objective's row counter, or 0 for plain callables."""
-    return int(getattr(objective, "rows", 0))
-
-
 class SearchStrategy(ABC):
     """Interface of a search strategy (see the module docstring)."""
 
@@ -120,11 +214,10 @@ class SearchStrategy(ABC):
     purpose: str = "search"
 
     @abstractmethod
-    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+    def run(self, objective: SearchObjective, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         """Minimise ``objective`` starting from ``init`` within ``bounds``."""
 
     @staticmethod
-    def stage_of(objective: Any, purpose: str) -> Any:
-        """``objective.stage(purpose)`` if the objective has stages, else the objective itself."""
-        stage = getattr(objective, "stage", None)
-        return stage(purpose) if callable(stage) else objective
+    def stage_of(objective: Any, purpose: str) -> SearchObjective:
+        """The stage of ``objective`` for ``purpose``, through the :class:`SearchObjective` protocol."""
+        return as_search_objective(objective).stage(purpose)

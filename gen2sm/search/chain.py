@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from gen2sm.search.base import Bounds, Candidate, SearchResult, SearchStrategy
+from gen2sm.search.base import Bounds, Candidate, SearchObjective, SearchResult, SearchStrategy
 
 __all__ = ["Chain"]
 
@@ -32,7 +32,7 @@ class Chain(SearchStrategy):
                 raise ValueError(f"chain members must be SearchStrategy instances, got {type(s).__name__}")
         self.strategies = strategies
 
-    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+    def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         trace, rows, result = [], 0, None
         current = init
         for strategy in self.strategies:

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchStrategy, rows_of
+from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchObjective, SearchStrategy
 
 __all__ = ["CMASearch"]
 
@@ -49,11 +49,11 @@ class CMASearch(SearchStrategy):
         self.iterations, self.popsize, self.sigma = iterations, popsize, float(sigma)
         self.stds, self.seed = (float(stds[0]), float(stds[1])), seed
 
-    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+    def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         import cma
 
         objective = self.stage_of(objective, self.purpose)
-        rows0 = rows_of(objective)
+        rows0 = objective.rows
         lo, hi = bounds.elevation
         start = 30.0 if init.elevation is None else init.elevation  # unknown: mid upper hemisphere
         x0 = [min(max(start, lo), hi), init.azimuth]
@@ -87,4 +87,4 @@ class CMASearch(SearchStrategy):
                 if v < best[0]:
                     best = (float(v), e, a)
             es.tell(xs, values)
-        return SearchResult(elevation=best[1], azimuth=best[2], loss=best[0], trace=trace, rows=rows_of(objective) - rows0)
+        return SearchResult(elevation=best[1], azimuth=best[2], loss=best[0], trace=trace, rows=objective.rows - rows0)

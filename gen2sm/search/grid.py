@@ -25,7 +25,7 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchStrategy, rows_of
+from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchObjective, SearchStrategy
 
 __all__ = ["GridSearch", "SCHEDULES"]
 
@@ -106,9 +106,9 @@ class GridSearch(SearchStrategy):
         if not self.coarse_elevation_offsets:
             raise ValueError("coarse_elevation_offsets is empty")
 
-    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+    def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         objective = self.stage_of(objective, self.purpose)
-        rows0 = rows_of(objective)
+        rows0 = objective.rows
         cache: dict[tuple[float, float], float] = {}
         trace: list[Evaluation] = []
 
@@ -170,5 +170,5 @@ class GridSearch(SearchStrategy):
         bar.close()
         el, loss = min(final, key=lambda item: item[1])
         return SearchResult(
-            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=rows_of(objective) - rows0
+            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=objective.rows - rows0
         )

@@ -7,7 +7,7 @@ angles and 1.0 for the radius delta, all halved after every second iteration (14
 (intermediate views) alternating between even and odd indices (``interval=2``). The result is the
 point after the **last** step (no best-loss selection); each recorded loss is the pre-step loss.
 
-The objective's ``value_and_grad`` gives the gradient; the :class:`~gen2sm.scores.base.DenoiserObjective`
+The objective's ``value_and_grad`` gives the gradient; the :class:`~gen2sm.scores.denoising.DenoiserObjective`
 back-propagates chunk by chunk so memory is bounded.
 """
 
@@ -18,7 +18,15 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchStrategy, rows_of
+from gen2sm._checks import check_positive_int
+from gen2sm.search.base import (
+    Bounds,
+    Candidate,
+    Evaluation,
+    SearchObjective,
+    SearchResult,
+    SearchStrategy,
+)
 
 __all__ = ["SGDRefine"]
 
@@ -53,32 +61,27 @@ class SGDRefine(SearchStrategy):
             raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
         if lr < 0 or lr_radius < 0:
             raise ValueError(f"learning rates must be non-negative, got lr={lr}, lr_radius={lr_radius}")
-        if not isinstance(interval, int) or interval < 1 or not isinstance(decay_interval, int) or decay_interval < 1:
-            raise ValueError(f"interval and decay_interval must be positive integers, got {interval}, {decay_interval}")
+        interval = check_positive_int(interval, "interval", integral_floats=False)
+        decay_interval = check_positive_int(decay_interval, "decay_interval", integral_floats=False)
         if max_step is not None and max_step <= 0:
             raise ValueError(f"max_step must be positive or None, got {max_step}")
         self.iterations, self.lr, self.lr_radius = iterations, float(lr), float(lr_radius)
         self.decay, self.decay_interval, self.interval = float(decay), decay_interval, interval
         self.max_step = None if max_step is None else float(max_step)
 
-    def run(self, objective: Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
+    def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         objective = self.stage_of(objective, self.purpose)
-        rows0 = rows_of(objective)
+        rows0 = objective.rows
         el = torch.tensor([init.require_elevation("sgd")], dtype=torch.float64, requires_grad=True)
         az = torch.tensor([float(init.azimuth)], dtype=torch.float64, requires_grad=True)
         dr = torch.tensor([float(init.d_radius)], dtype=torch.float64, requires_grad=True)
         opt = torch.optim.SGD([{"params": [el, az], "lr": self.lr}, {"params": [dr], "lr": self.lr_radius}])
-        n_terms = int(getattr(objective, "n_terms", 1))
+        n_terms = int(objective.n_terms)
         trace: list[Evaluation] = []
         loss_value = float("nan")
         for k in tqdm(range(self.iterations), desc="refine", disable=not progress, leave=False):
             terms = slice(k % self.interval, None, self.interval) if n_terms >= self.interval else None
-            if hasattr(objective, "value_and_grad"):
-                loss, g_el, g_az, g_dr = objective.value_and_grad(el.detach(), az.detach(), dr.detach(), terms=terms)
-            else:
-                loss = objective(el, az, dr, terms=terms)
-                g_el, g_az, g_dr = torch.autograd.grad(loss.sum(), [el, az, dr], allow_unused=True)
-                g_el, g_az, g_dr = (torch.zeros(1, dtype=torch.float64) if g is None else g for g in (g_el, g_az, g_dr))
+            loss, g_el, g_az, g_dr = objective.value_and_grad(el.detach(), az.detach(), dr.detach(), terms=terms)
             loss_value = float(loss.detach().reshape(-1)[0])
             trace.append(Evaluation(f"sgd:{k}", el.item(), az.item() % 360.0, loss_value, dr.item()))
             el.grad, az.grad, dr.grad = (g.detach().reshape(1).to(torch.float64) for g in (g_el, g_az, g_dr))
@@ -101,6 +104,6 @@ class SGDRefine(SearchStrategy):
             azimuth=az.item() % 360.0,
             loss=loss_value,
             trace=trace,
-            rows=rows_of(objective) - rows0,
+            rows=objective.rows - rows0,
             d_radius=dr.item(),
         )

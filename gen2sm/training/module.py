@@ -1,7 +1,7 @@
 r"""The Lightning module that trains gen2sm's small Zero123-style model.
 
-One training step (all through the inference code path's :func:`gen2sm.backbones.pathways.unet_input`
-and :func:`gen2sm.backbones.zero123.camera_embedding`):
+One training step (through the inference code path's :func:`gen2sm.backbones.pathways.pathway_input`
+and the noise arithmetic of :mod:`gen2sm.diffusion`):
 
 1. a batch of (condition, target) pairs of one object and their camera delta (:class:`PairBatch`);
 2. ``x0 = 2 target - 1``, ``c_concat = 2 condition - 1`` (pixel space);
@@ -22,9 +22,10 @@ from typing import Any
 import lightning as L
 import torch
 
-from gen2sm.backbones.pathways import RAY_FOV, unet_input
-from gen2sm.backbones.zero123 import Zero123Backbone, camera_embedding
+from gen2sm.backbones.pathways import RAY_FOV, pathway_input
+from gen2sm.backbones.pixel import PixelBackbone
 from gen2sm.backbones.zero123_tiny import TINY_PROVENANCE, TINY_SCHEDULER_CONFIG, build_tiny_unet, tiny_scheduler
+from gen2sm.diffusion import add_noise, v_target
 from gen2sm.training.data import PairBatch
 
 __all__ = ["NovelViewModule", "warm_start"]
@@ -118,12 +119,11 @@ class NovelViewModule(L.LightningModule):
         n = x0.shape[0]
         t = self._timesteps(n).to(dev)
         noise = torch.randn(x0.shape, generator=self._gen).to(dev)
-        ab = self.alphas_cumprod[t].view(-1, 1, 1, 1)
-        x_t = ab.sqrt() * x0 + (1.0 - ab).sqrt() * noise
-        v = ab.sqrt() * noise - (1.0 - ab).sqrt() * x0
+        x_t = add_noise(x0, noise, t, self.alphas_cumprod)
+        v = v_target(x0, noise, t, self.alphas_cumprod)
         uncond = (torch.rand(n, generator=self._gen) < self.hparams.p_uncond).to(dev)
-        emb = camera_embedding(batch.d_elevation.to(dev), batch.d_azimuth.to(dev), batch.d_radius.to(dev))
-        inp, labels = unet_input(x_t, concat, emb, self.pathways, RAY_FOV, uncond, batch.cond_elevation.to(dev))
+        inp, labels = pathway_input(x_t, concat, batch.d_elevation.to(dev), batch.d_azimuth.to(dev), batch.d_radius.to(dev),
+                                    self.pathways, RAY_FOV, uncond, batch.cond_elevation.to(dev))
         out = unet(inp, t, encoder_hidden_states=None, class_labels=labels).sample
         return (out.float() - v).pow(2).mean()
 
@@ -146,10 +146,10 @@ class NovelViewModule(L.LightningModule):
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     # -- inference ---------------------------------------------------------------------------------
-    def backbone(self, ema: bool = True) -> Zero123Backbone:
-        """A :class:`Zero123Backbone` around a float32 copy of the (EMA) weights, for diagnostics."""
+    def backbone(self, ema: bool = True) -> PixelBackbone:
+        """A :class:`PixelBackbone` around a float32 copy of the (EMA) weights, for diagnostics."""
         unet = copy.deepcopy(self.ema if ema else self.unet).float().eval()
-        return Zero123Backbone(
-            unet, None, None, None, pathways=self.pathways, scheduler_config=TINY_SCHEDULER_CONFIG,
+        return PixelBackbone(
+            unet, pathways=self.pathways, scheduler_config=TINY_SCHEDULER_CONFIG,
             info={"source": f"training step {self.global_step}", "license": TINY_PROVENANCE["license"]},
         )

@@ -1,8 +1,4 @@
-# gen2sm's own small Zero123-style model (pixel space, 32 px, ray maps + camera FiLM, ~10 M
-# parameters), trained on procedural renders and shipped in the package: runs on any CPU.
-# path: null = the shipped weights (gen2sm/assets/zero123_tiny); or a folder written by `gen2sm train`.
-# Model card: gen2sm/assets/zero123_tiny/README.md.
-_target_: gen2sm.backbones.zero123_tiny.load_tiny
-path: null
-dtype: float32
-device: cpu
+# Deprecated name of backbone=shipped (the model gen2sm ships), kept for one release.
+defaults:
+  - shipped
+_deprecated_: "backbone=zero123_tiny is deprecated and will be removed; use backbone=shipped (the same model)"

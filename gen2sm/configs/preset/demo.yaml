@@ -4,11 +4,10 @@
 # The shipped model's pose sensitivity is largest around t = 600 (its model card), so the score
 # samples t in [550, 650] instead of the official [400, 430] of the Zero123 presets.
 defaults:
-  - override /backbone: zero123_tiny
+  - override /backbone: shipped
   - override /search: grid
 n_views: 8
 n_samples: 2
 n_samples_refine: 2
 refine_iterations: 4
-score:
-  timestep_range: [0.55, 0.65]
+timestep_range: [0.55, 0.65]

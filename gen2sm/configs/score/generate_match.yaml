@@ -1,7 +1,6 @@
 # @package _global_
 # E2VG-style generate-and-match: generate the reference at each candidate, compare with the query.
 # Not differentiable in the pose: use it with search=grid (or search=cma).
-refine_lr: 0.0
 score:
   _target_: gen2sm.scores.GenerateMatchScore
   steps: 16

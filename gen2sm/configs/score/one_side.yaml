@@ -2,12 +2,12 @@
 # The naive one-side residual (ID-Pose style): noise the query, predict it from the reference.
 # Its loss valleys run diagonally in (elevation, azimuth): pair it with search=grid_cma_sgd,
 # which adds a local CMA-ES between the grid and SGD (benchmarks/oracle_accuracy.py).
-refine_lr: 89600.0   # SGD learning rate matched to this score's loss scale: 1400 x 64: one term instead of the 2 x 32 of a two-side step with N = 64
+refine_lr: 89600.0   # the official 1400 x 64: one residual instead of the 64 of a two-side step (OneSideScore docstring)
 score:
   _target_: gen2sm.scores.OneSideScore
   n_samples: ${n_samples}
   n_samples_refine: ${n_samples_refine}
-  timestep_range: [0.4, 0.43]
+  timestep_range: ${timestep_range}
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation

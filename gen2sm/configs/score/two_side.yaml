@@ -1,6 +1,5 @@
 # @package _global_
 # Gen2SM's two-side score, official variant: both directions (query->view and view->query).
-refine_lr: 1400.0   # SGD learning rate matched to this score's loss scale: official Gen2SM value (sum over the intermediate views of a step)
 score:
   _target_: gen2sm.scores.TwoSideScore
   n_views: ${n_views}
@@ -8,7 +7,7 @@ score:
   n_samples_refine: ${n_samples_refine}
   directions: both
   directions_refine: both
-  timestep_range: [0.4, 0.43]
+  timestep_range: ${timestep_range}
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation

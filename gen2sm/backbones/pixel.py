@@ -1,0 +1,256 @@
+r"""Pixel-space novel-view models with camera pathways: gen2sm's own small models.
+
+A :class:`PixelBackbone` runs a diffusers ``UNet2DConditionModel`` whose "latent" is the image itself,
+``2 x - 1`` at ``unet.sample_size`` — no VAE, no CLIP, no cross-attention. The condition image
+enters as ``c_concat`` in the same form, and the camera through the **pathways** the model declares
+(:mod:`gen2sm.backbones.pathways`): Plücker ray maps and a proxy-sphere warp concatenated to the
+input, and FiLM of every ResNet block from Zero123's camera vector (the UNet's class label). The UNet
+input is ``[x_t, condition, rays?, warp?]``.
+
+Conventions (each pinned by a test):
+
+* **noise schedule and prediction type** come from the folder's ``scheduler/scheduler_config.json``
+  (the shipped model: zero-terminal-SNR scaled-linear betas, v-prediction); ``predict_noise``
+  always returns ε (:func:`gen2sm.diffusion.to_epsilon`);
+* **pose signature** ``relative+condition_elevation``: the ray maps and the warp are built in the true
+  relative frame, so every call needs the condition view's absolute elevation;
+* **unconditional branch** (classifier-free guidance): zero condition image, ray maps, warp and
+  class label; the score uses the conditional branch only;
+* **sampling**: DDIM with the folder's scheduler, seeded; a zero-terminal-SNR step is taken with
+  η = 0 (:func:`gen2sm.backbones.sampling.ddim_generate`); images are ``clamp((x + 1) / 2, 0, 1)``.
+
+The folder layout is in :mod:`gen2sm.backbones.zero123_io`; the shipped model's architecture and
+training schedule are :mod:`gen2sm.backbones.zero123_tiny`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone, resolve_device, resolve_dtype
+from gen2sm.backbones.pathways import RAY_FOV, check_pathways, pathway_input
+from gen2sm.backbones.sampling import ddim_generate, guided_output
+from gen2sm.backbones.zero123_io import check_pixel_components, load_pixel_components
+from gen2sm.diffusion import ddim_scheduler, to_epsilon
+
+__all__ = ["PixelBackbone"]
+
+
+class PixelBackbone(NovelViewBackbone):
+    """A pixel-space Zero123-style model with camera pathways (see the module docstring).
+
+    Build it with :meth:`from_pretrained` (a folder written by ``gen2sm train`` or the shipped one,
+    :func:`gen2sm.backbones.zero123_tiny.load_tiny`) or from a UNet.
+
+    Args:
+        unet: ``UNet2DConditionModel`` with ``2 C (+ 6 rays) (+ 4 warp)`` input and ``C`` output channels.
+        pathways: the camera pathways the UNet was trained with (``camera_rays``, ``camera_warp``,
+            ``camera_film``).
+        scheduler_config: the model's ``DDIMScheduler`` config (noise schedule, prediction type).
+        max_rows: rows per UNet call inside :meth:`predict_noise` (``None``: all at once).
+        gradient_checkpointing: checkpoint the UNet blocks when gradients are needed.
+        info: provenance recorded in :meth:`identity` (folder, licence, training, ...).
+        ray_fov: field of view (degrees) of the ray maps and the warp.
+    """
+
+    #: the "latent" is the image (kept as an attribute for code that asks)
+    pixel = True
+
+    def __init__(
+        self,
+        unet: Any,
+        pathways: Sequence[str] = (),
+        scheduler_config: Mapping[str, Any] | None = None,
+        max_rows: int | None = None,
+        gradient_checkpointing: bool = False,
+        info: Mapping[str, Any] | None = None,
+        ray_fov: float = RAY_FOV,
+    ) -> None:
+        super().__init__()
+        self.pathways = check_pathways(pathways)
+        check_pixel_components(unet, self.pathways)
+        if scheduler_config is None:
+            raise ValueError("a pixel-space model needs its scheduler_config (the folder's scheduler/scheduler_config.json)")
+        self.scheduler_config = dict(scheduler_config)
+        sched = ddim_scheduler(self.scheduler_config)
+        self.prediction_type = str(sched.config.prediction_type)
+        self.unet = unet.requires_grad_(False).eval()
+        if gradient_checkpointing:
+            unet.enable_gradient_checkpointing()
+        self.max_rows = max_rows
+        self.ray_fov = float(ray_fov)
+        self.info = dict(info or {})
+        self.register_buffer("_alphas_cumprod", sched.alphas_cumprod.to(torch.float64), persistent=False)
+        size = int(unet.config.sample_size)
+        self.capabilities = Capabilities(
+            latent_shape=(int(unet.config.out_channels), size, size),
+            image_size=size,
+            pose_signature="relative+condition_elevation",
+            prediction_type=self.prediction_type,
+            license=str(self.info.get("license", "unknown")),
+        )
+
+    # -- construction ------------------------------------------------------------------------------
+    @classmethod
+    def from_pretrained(
+        cls,
+        path: str | os.PathLike,
+        dtype: torch.dtype | str = torch.float32,
+        device: torch.device | str = "cpu",
+        variant: str | None = None,
+        **kwargs: Any,
+    ) -> PixelBackbone:
+        """Load a pixel-space model folder (layout in :mod:`gen2sm.backbones.zero123_io`), local files only.
+
+        Args:
+            path: the folder (``unet/``, ``scheduler/``, ``gen2sm.json`` with ``"latent": "pixel"``).
+            dtype: dtype of the UNet (names like ``"bf16"`` work too); score arithmetic stays float32.
+            device: device of the UNet; ``"auto"`` picks CUDA when available.
+            variant: weight-file variant, e.g. ``"fp16"``.
+            **kwargs: ``max_rows``, ``gradient_checkpointing``; ``pathways``, ``scheduler_config`` and
+                ``ray_fov`` default to what the folder declares.
+
+        Raises:
+            ValueError: a missing or inconsistent folder (the message names the file).
+        """
+        unet, info = load_pixel_components(path, dtype=resolve_dtype(dtype), variant=variant)
+        if info.get("latent") != "pixel":
+            raise ValueError(f"'{path}' is not a pixel-space model folder (its gen2sm.json lacks \"latent\": \"pixel\")")
+        kwargs.setdefault("pathways", info.get("pathways", ()))
+        kwargs.setdefault("scheduler_config", info.get("scheduler_config"))
+        kwargs.setdefault("ray_fov", float(info.get("ray_fov", RAY_FOV)))
+        return cls(unet, info=info, **kwargs).to(resolve_device(device))
+
+    def identity(self) -> dict[str, Any]:
+        return {
+            **super().identity(),
+            "source": str(self.info.get("source", "components")),
+            "ema": self.info.get("ema"),
+            "dtype": str(self.dtype).replace("torch.", ""),
+            "pathways": list(self.pathways),
+            "prediction_type": self.prediction_type,
+        }
+
+    # -- interface ---------------------------------------------------------------------------------
+    @property
+    def alphas_cumprod(self) -> torch.Tensor:
+        return self._alphas_cumprod
+
+    def _model_input(self, images: torch.Tensor) -> torch.Tensor:
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"images must have shape (B, 3, H, W), got {tuple(images.shape)}")
+        x = images.to(device=self.device, dtype=torch.float32)
+        size = self.capabilities.image_size
+        if x.shape[-2:] != (size, size):
+            x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        return (2.0 * x - 1.0).to(self.dtype)
+
+    @torch.no_grad()
+    def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
+        """``concat``: the image itself, ``2 x - 1`` at the model size ``(B, C, S, S)``."""
+        return Condition({"concat": self._model_input(images)})
+
+    @torch.no_grad()
+    def encode_target(
+        self,
+        images: torch.Tensor,
+        generator: torch.Generator | None = None,
+        meta: Sequence[Mapping[str, Any]] | None = None,
+    ) -> torch.Tensor:
+        """``2 x - 1`` at the model size, float32 (deterministic: the image is the latent)."""
+        return self._model_input(images).float()
+
+    def _output(self, x_t: torch.Tensor, t: torch.Tensor, inputs: Mapping[str, Any], unconditional: torch.Tensor | None) -> torch.Tensor:
+        """The UNet's raw output (ε or v) in the model dtype; ``inputs``: ``concat`` and the viewpoint rows."""
+        x_t = x_t.to(self.dtype)
+        inp, labels = pathway_input(
+            x_t, inputs["concat"].to(self.dtype), inputs["d_elevation"], inputs["d_azimuth"], inputs["d_radius"],
+            self.pathways, self.ray_fov, unconditional, inputs["cond_elevation"],
+        )
+        return self.unet(inp, t.to(self.device), encoder_hidden_states=None, class_labels=labels).sample
+
+    def _inputs(self, cond: Condition, sl: slice, d_elevation: torch.Tensor, d_azimuth: torch.Tensor,
+                d_radius: torch.Tensor, cond_elevation: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"concat": cond["concat"][sl], "d_elevation": d_elevation[sl], "d_azimuth": d_azimuth[sl],
+                "d_radius": d_radius[sl], "cond_elevation": cond_elevation[sl]}
+
+    def _viewpoint(self, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
+                   cond_elevation: torch.Tensor | None) -> tuple[torch.Tensor, ...]:
+        """The relative viewpoint rows ``(n,)`` float32 on the model's device; the condition elevation is required."""
+        if cond_elevation is None:
+            raise ValueError(
+                "this pathway model needs the absolute elevation of each condition view (cond_elevation, radians): "
+                "its ray maps and warp are built in the true relative frame"
+            )
+        ce = torch.as_tensor(cond_elevation).float().reshape(-1).to(self.device)
+        rows = [torch.broadcast_to(torch.as_tensor(x).float().reshape(-1).to(self.device), (n,))
+                for x in (d_elevation, d_azimuth, d_radius)]
+        return (*rows, ce.expand(n) if ce.numel() == 1 else ce)
+
+    def predict_noise(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        cond: Condition,
+        d_elevation: torch.Tensor,
+        d_azimuth: torch.Tensor,
+        d_radius: torch.Tensor,
+        cond_elevation: torch.Tensor | None = None,
+        guidance: float = 1.0,
+    ) -> torch.Tensor:
+        """Predicted noise, float32; differentiable in the deltas (rays, warp and FiLM label).
+
+        ``guidance = 1`` (the score's setting) runs the conditional branch only; otherwise
+        ``ε_u + guidance (ε_c - ε_u)`` with the zero unconditional branch.
+        """
+        n = x_t.shape[0]
+        view = self._viewpoint(n, d_elevation, d_azimuth, d_radius, cond_elevation)
+        step = self.max_rows or n
+        out = []
+        for i in range(0, n, step):
+            sl = slice(i, i + step)
+            raw = guided_output(self._output, x_t[sl], t[sl], self._inputs(cond, sl, *view), guidance)
+            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
+        return torch.cat(out, 0)
+
+    def scheduler(self) -> Any:
+        """A fresh DDIM scheduler of the model (its folder's scheduler config)."""
+        return ddim_scheduler(self.scheduler_config)
+
+    @torch.no_grad()
+    def generate(
+        self,
+        cond: Condition,
+        d_elevation: torch.Tensor,
+        d_azimuth: torch.Tensor,
+        d_radius: torch.Tensor,
+        *,
+        cond_elevation: torch.Tensor | None = None,
+        steps: int = 50,
+        guidance: float = 3.0,
+        eta: float = 1.0,
+        generator: torch.Generator | None = None,
+        batch_size: int = 32,
+        progress: bool = False,
+        initial_noise: torch.Tensor | None = None,
+    ) -> GeneratedViews:
+        """DDIM sampling with classifier-free guidance; images in [0, 1]. Deterministic for a seeded ``generator``."""
+        n = len(cond)
+        view = self._viewpoint(n, d_elevation, d_azimuth, d_radius, cond_elevation)
+
+        def denoiser(sl: slice):
+            inputs = self._inputs(cond, sl, *view)
+            return lambda latents, tt: guided_output(self._output, latents, tt, inputs, guidance)
+
+        images = ddim_generate(
+            n=n, denoiser=denoiser, decode=lambda latents: latents, scheduler=self.scheduler,
+            latent_shape=self.capabilities.latent_shape, alphas_cumprod=self.alphas_cumprod, device=self.device,
+            dtype=self.dtype, steps=steps, eta=eta, generator=generator, batch_size=batch_size, progress=progress,
+            initial_noise=initial_noise,
+        )
+        return GeneratedViews(images, [{} for _ in range(n)])

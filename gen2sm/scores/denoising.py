@@ -1,0 +1,319 @@
+"""The batched denoiser-residual engine shared by the two-side and one-side scores.
+
+* :class:`RowBlock` — one family of denoiser **rows**: each row is one noisy target through the
+  model, conditioned on one condition at one camera delta, scoring one candidate.
+* :class:`DenoiserObjective` — an objective that is a weighted sum of per-row noise-prediction
+  residuals. Every candidate expands into rows; all rows of all candidates are gathered, chunked
+  into batches of at most ``chunk_rows`` and sent through ``backbone.predict_noise`` — never one
+  call per candidate. Noise and timesteps are fixed per objective and shared by all candidates,
+  terms and directions (**common random numbers**), so score differences come from the candidate
+  alone. ``value_and_grad`` back-propagates chunk by chunk (``grad_chunk_rows``), so memory stays
+  bounded; ``rows`` counts the rows spent; stages (search / refine) share encodings and draw their
+  own fixed noise.
+* :class:`DenoisingScore` — the settings of these scores (M samples per stage, the timestep range,
+  chunk sizes) and the helpers that draw their fixed samples and encode in chunks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from abc import abstractmethod
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import torch
+
+from gen2sm._checks import as_float_tensor, check_finite, check_positive_int
+from gen2sm.backbones.base import Condition, NovelViewBackbone
+from gen2sm.diffusion import stratified_timesteps
+from gen2sm.scores.base import BackboneScore, Objective, Terms
+
+__all__ = ["RowBlock", "DenoiserObjective", "DenoisingScore", "mse_row_loss"]
+
+
+@dataclasses.dataclass
+class RowBlock:
+    """One family of denoiser rows: ``target[target_index]`` noised with ``noise[sample]`` at
+    ``timesteps[sample]``, conditioned on ``cond[cond_index]`` with camera deltas ``pose(rows)``.
+
+    Attributes:
+        candidate: ``(R,)`` int64, the candidate each row scores.
+        target: ``(Bt, *latent)`` float32 clean target latents.
+        target_index: ``(R,)`` int64 into ``target``.
+        cond: condition with ``Bc`` entries.
+        cond_index: ``(R,)`` int64 into ``cond``.
+        sample: ``(R,)`` int64 index of the (noise, timestep) sample.
+        pose: maps row indices ``(r,)`` to ``(d_elevation, d_azimuth, d_radius, cond_elevation)``,
+            radians, each ``(r,)``; computed per chunk so gradients stay per chunk.
+        weight: factor on each row's loss (``1/M`` averages over the samples).
+    """
+
+    candidate: torch.Tensor
+    target: torch.Tensor
+    target_index: torch.Tensor
+    cond: Condition
+    cond_index: torch.Tensor
+    sample: torch.Tensor
+    pose: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]]
+    weight: float = 1.0
+
+    def __len__(self) -> int:
+        return int(self.candidate.numel())
+
+
+def mse_row_loss(residual: torch.Tensor) -> torch.Tensor:
+    """Mean squared residual of each row: ``(B, ...) -> (B,)``, float32."""
+    return residual.float().pow(2).flatten(1).mean(1)
+
+
+class DenoiserObjective(Objective):
+    """Engine for objectives that are weighted sums of per-row noise-prediction residuals.
+
+    Subclasses implement :meth:`blocks`. Each row's loss is ``row_loss(eps_hat - eps)`` (mean squared
+    residual by default) in float32; a candidate's loss is the weighted sum over its rows.
+
+    Args:
+        backbone: the denoiser.
+        noise: ``(M, *latent)`` float32 noise samples, shared by all candidates and terms.
+        timesteps: ``(M,)`` int64 timesteps, one per sample.
+        chunk_rows: maximum rows per ``predict_noise`` call without gradients.
+        row_loss: reduction of a residual ``(B, *latent)`` to ``(B,)``.
+        n_terms: number of terms of the sum.
+        grad_chunk_rows: maximum rows per call in :meth:`value_and_grad`, whose activations are
+            kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
+    """
+
+    def __init__(
+        self,
+        backbone: NovelViewBackbone,
+        noise: torch.Tensor,
+        timesteps: torch.Tensor,
+        chunk_rows: int,
+        row_loss: Callable[[torch.Tensor], torch.Tensor] = mse_row_loss,
+        n_terms: int = 1,
+        grad_chunk_rows: int | None = None,
+    ) -> None:
+        check_positive_int(chunk_rows, "chunk_rows")
+        if grad_chunk_rows is not None:
+            check_positive_int(grad_chunk_rows, "grad_chunk_rows")
+        self.backbone = backbone
+        self.noise = noise
+        self.timesteps = timesteps
+        self.chunk_rows = int(chunk_rows)
+        self.grad_chunk_rows = int(grad_chunk_rows or chunk_rows)
+        self.row_loss = row_loss
+        self.n_terms = int(n_terms)
+        self.rows = 0
+        self.purpose = "search"
+        self._stages: dict[str, DenoiserObjective] = {}
+
+    def _join_stages(self, purpose: str, stages: dict[str, DenoiserObjective] | None = None) -> None:
+        """Register this objective as the ``purpose`` stage of a family sharing encodings."""
+        self.purpose = purpose
+        self._stages = {} if stages is None else stages
+        self._stages[purpose] = self
+
+    def _new_stage(self, purpose: str) -> DenoiserObjective:
+        """A sibling objective for another stage; subclasses that support stages override this."""
+        raise ValueError(f"{type(self).__name__} has no {purpose!r} stage")
+
+    def stage(self, purpose: str) -> DenoiserObjective:
+        if purpose not in self._stages:
+            self._new_stage(purpose)._join_stages(purpose, self._stages)
+        return self._stages[purpose]
+
+    @property
+    def rows_all_stages(self) -> int:
+        """Rows spent by this objective and its sibling stages together."""
+        return sum(s.rows for s in self._stages.values()) if self._stages else self.rows
+
+    @property
+    def n_samples(self) -> int:
+        """Number M of (noise, timestep) samples."""
+        return int(self.noise.shape[0])
+
+    @abstractmethod
+    def blocks(
+        self, elevation: torch.Tensor, azimuth: torch.Tensor, d_radius: torch.Tensor, terms: torch.Tensor
+    ) -> list[RowBlock]:
+        """The row blocks for candidates (degrees, ``(K,)`` float64) and term indices ``(T,)``."""
+
+    # -- public API --------------------------------------------------------------------------------
+    def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
+        el, az, dr, term_idx = self._inputs(elevation, azimuth, d_radius, terms)
+        need_grad = el.requires_grad or az.requires_grad or dr.requires_grad
+        with torch.set_grad_enabled(need_grad and torch.is_grad_enabled()):
+            return self._evaluate(el, az, dr, term_idx, grad_inputs=None)[0]
+
+    def value_and_grad(
+        self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        el, az, dr, term_idx = self._inputs(elevation, azimuth, d_radius, terms)
+        el, az, dr = (x.detach().clone().requires_grad_(True) for x in (el, az, dr))
+        with torch.enable_grad():
+            loss, grads = self._evaluate(el, az, dr, term_idx, grad_inputs=[el, az, dr])
+        assert grads is not None
+        return loss, grads[0], grads[1], grads[2]
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _inputs(
+        self, elevation: Any, azimuth: Any, d_radius: Any, terms: Terms
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
+        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
+        if el.shape != az.shape:
+            raise ValueError(f"elevation and azimuth must have the same length, got {el.numel()} and {az.numel()}")
+        if el.numel() == 0:
+            raise ValueError("no candidates given: elevation and azimuth are empty")
+        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
+        if dr.shape != el.shape:
+            raise ValueError(f"d_radius must have one value per candidate, got {dr.numel()} for {el.numel()}")
+        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
+            check_finite(x.detach(), name)
+        return el, az, dr, self._terms(terms)
+
+    def _terms(self, terms: Terms) -> torch.Tensor:
+        if terms is None:
+            return torch.arange(self.n_terms)
+        if isinstance(terms, slice):
+            return torch.arange(self.n_terms)[terms]
+        idx = torch.as_tensor(terms, dtype=torch.int64).reshape(-1)
+        if idx.numel() == 0:
+            raise ValueError("terms is empty; pass None to use all terms")
+        if int(idx.min()) < 0 or int(idx.max()) >= self.n_terms:
+            raise ValueError(f"terms must be indices in [0, {self.n_terms}), got {idx.tolist()}")
+        return idx
+
+    def _evaluate(
+        self,
+        el: torch.Tensor,
+        az: torch.Tensor,
+        dr: torch.Tensor,
+        terms: torch.Tensor,
+        grad_inputs: list[torch.Tensor] | None,
+    ) -> tuple[torch.Tensor, list[torch.Tensor] | None]:
+        K = el.numel()
+        device = self.noise.device
+        loss = torch.zeros(K, dtype=torch.float64)
+        grads = [torch.zeros_like(x) for x in grad_inputs] if grad_inputs is not None else None
+        step = self.grad_chunk_rows if grad_inputs is not None else self.chunk_rows
+        for block in self.blocks(el, az, dr, terms):
+            for start in range(0, len(block), step):
+                rows = torch.arange(start, min(start + step, len(block)))
+                contrib = self._chunk(block, rows, device, K)
+                if grad_inputs is not None:
+                    g = torch.autograd.grad(contrib.sum(), grad_inputs, allow_unused=True)
+                    for acc, gi in zip(grads, g):  # type: ignore[arg-type]
+                        if gi is not None:
+                            acc += gi
+                    loss += contrib.detach()
+                else:
+                    loss = loss + contrib
+        return loss, grads
+
+    def _chunk(self, block: RowBlock, rows: torch.Tensor, device: torch.device, K: int) -> torch.Tensor:
+        sample = block.sample[rows].to(device)
+        eps = self.noise.index_select(0, sample)
+        t = self.timesteps.to(device).index_select(0, sample)
+        x0 = block.target.index_select(0, block.target_index[rows].to(block.target.device))
+        x_t = self.backbone.add_noise(x0, eps, t)
+        cond = block.cond.select(block.cond_index[rows])
+        d_el, d_az, d_r, c_el = block.pose(rows)
+        cast = dict(device=device, dtype=torch.float32)
+        pred = self.backbone.predict_noise(
+            x_t,
+            t,
+            cond,
+            d_el.to(**cast),
+            d_az.to(**cast),
+            d_r.to(**cast),
+            None if c_el is None else c_el.to(**cast),
+        )
+        per_row = self.row_loss(pred.float() - eps.float()).double().cpu()
+        self.rows += int(rows.numel())
+        return torch.zeros(K, dtype=torch.float64).index_add(0, block.candidate[rows], per_row * block.weight)
+
+
+class DenoisingScore(BackboneScore):
+    """Shared settings and helpers of the denoiser-residual scores (the engine's settings).
+
+    Args:
+        n_samples: M, the (noise, timestep) samples per term in search stages.
+        n_samples_refine: M in refine stages (a fresh, fixed noise draw; official: 2).
+        timestep_range: fractions ``(lo, hi)`` of the schedule for the stratified timesteps.
+        chunk_rows: maximum denoiser rows per model call.
+        grad_chunk_rows: maximum rows per model call when gradients are needed (refinement).
+        reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
+            (the same framing as the query) for the reference image fed to the model.
+        seed: seed of every random draw (noise, posterior samples, generation).
+    """
+
+    def __init__(
+        self,
+        n_samples: int = 2,
+        n_samples_refine: int = 2,
+        timestep_range: Sequence[float] = (0.4, 0.43),
+        chunk_rows: int = 256,
+        grad_chunk_rows: int = 32,
+        reference_input: str = "generation",
+        seed: int = 0,
+    ) -> None:
+        super().__init__(reference_input=reference_input, seed=seed)
+        self.n_samples = check_positive_int(n_samples, "n_samples", integral_floats=False)
+        self.n_samples_refine = check_positive_int(n_samples_refine, "n_samples_refine", integral_floats=False)
+        self.chunk_rows = check_positive_int(chunk_rows, "chunk_rows", integral_floats=False)
+        self.grad_chunk_rows = check_positive_int(grad_chunk_rows, "grad_chunk_rows", integral_floats=False)
+        self.timestep_range = (float(timestep_range[0]), float(timestep_range[1]))
+        stratified_timesteps(1, self.timestep_range)  # validates the range
+
+    def config(self) -> dict:
+        return {
+            "n_samples": self.n_samples,
+            "n_samples_refine": self.n_samples_refine,
+            "timestep_range": list(self.timestep_range),
+            "reference_input": self.reference_input,
+            "seed": self.seed,
+        }
+
+    def row_loss(self, residual: torch.Tensor) -> torch.Tensor:
+        """Per-row loss of a noise residual ``(B, *latent) -> (B,)``: the mean squared residual.
+
+        Override in a subclass for a robust or weighted variant (see ``examples/``).
+        """
+        return mse_row_loss(residual)
+
+    # -- helpers for subclasses --------------------------------------------------------------------
+    def samples(self, backbone: NovelViewBackbone, purpose: str) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fixed noise ``(M, *latent)`` float32 on the backbone's device and timesteps ``(M,)``."""
+        if purpose not in ("search", "refine"):
+            raise ValueError(f"purpose must be 'search' or 'refine', got {purpose!r}")
+        m = self.n_samples if purpose == "search" else self.n_samples_refine
+        shape = (m, *backbone.capabilities.latent_shape)
+        noise = torch.randn(shape, generator=self.generator(100 if purpose == "search" else 101), dtype=torch.float32)
+        return noise.to(backbone.device), stratified_timesteps(m, self.timestep_range)
+
+    @staticmethod
+    def encode_chunked(
+        backbone: NovelViewBackbone, images: torch.Tensor, meta: Sequence[Mapping] | None, batch: int
+    ) -> Condition:
+        """``backbone.encode`` in chunks of ``batch`` images."""
+        parts = [
+            backbone.encode(images[i : i + batch], None if meta is None else meta[i : i + batch])
+            for i in range(0, images.shape[0], batch)
+        ]
+        return Condition.cat(parts)
+
+    @staticmethod
+    def encode_target_chunked(
+        backbone: NovelViewBackbone,
+        images: torch.Tensor,
+        meta: Sequence[Mapping] | None,
+        batch: int,
+        generator: torch.Generator,
+    ) -> torch.Tensor:
+        """``backbone.encode_target`` in chunks of ``batch`` images (one generator for all)."""
+        parts = [
+            backbone.encode_target(images[i : i + batch], generator, None if meta is None else meta[i : i + batch])
+            for i in range(0, images.shape[0], batch)
+        ]
+        return torch.cat(parts, 0)
