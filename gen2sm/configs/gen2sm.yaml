@@ -16,6 +16,7 @@ n_samples_refine: 2    # M in refine stages
 refine_iterations: 4   # SGD steps
 refine_lr: 1400.0      # SGD learning rate (degrees per unit gradient; every score's loss is scaled for it)
 timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores' fixed timesteps (official)
+weighting: eps         # denoiser scores' row weighting: eps (paper, official) or x0 (eps-MSE x (1 - abar) / abar)
 chunk_rows: 256        # denoiser rows per model call
 grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps their activations)
 seed: 0                # every random draw (noise, generation, posterior samples)

@@ -126,6 +126,10 @@ class Render:
         azimuth: degrees, ``atan2(y, x)`` of the camera centre, as requested (not wrapped).
         radius: distance of the camera centre from the origin, object units.
         object_name: name of the rendered object (e.g. ``"duck"``, ``"procedural:3"``).
+        depth: ``(H, W)`` float32 camera-frame depth ``z`` (object units) of the nearest surface, 0
+            off the object (``~mask``); the depth buffer takes one sample per pixel, so along the
+            silhouette it may miss the object where the coverage mask has it (it is 0 there) or
+            the reverse (it is set to 0 off the mask). ``None`` for renders read back from files.
     """
 
     image: np.ndarray
@@ -136,6 +140,7 @@ class Render:
     azimuth: float
     radius: float
     object_name: str
+    depth: np.ndarray | None = None
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -455,7 +460,7 @@ class Renderer:
         if zfar != self._zfar:
             self._camera.zfar = self._zfar = zfar
         self._scene.set_pose(self._camera_node, c2w_gl)
-        rgba, _ = self._renderer.render(self._scene, flags=self._flags)
+        rgba, depth = self._renderer.render(self._scene, flags=self._flags)
         # The mask is the multisample coverage (alpha over a transparent background), not the depth
         # buffer: pyrender resolves depth by taking one sample, which sits off the pixel centre and
         # would shift the mask by up to half a pixel against the colours and K.
@@ -463,6 +468,7 @@ class Renderer:
         image = np.array(rgba[..., :3], dtype=np.uint8)
         image[~mask] = 255
         image[mask] = np.minimum(image[mask], MAX_OBJECT_VALUE)
+        depth = np.where(mask, np.asarray(depth, dtype=np.float32), np.float32(0.0))
         return Render(
             image=image,
             mask=mask,
@@ -472,6 +478,7 @@ class Renderer:
             azimuth=az,
             radius=r,
             object_name=self._name,
+            depth=depth,
         )
 
     def silhouette_bbox(self, elevation: float, azimuth: float, radius: float = 1.8) -> tuple[int, int, int, int]:

@@ -28,7 +28,10 @@ from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.diffusion import stratified_timesteps
 from gen2sm.scores.base import BackboneScore, Objective, Terms
 
-__all__ = ["RowBlock", "DenoiserObjective", "DenoisingScore", "mse_row_loss"]
+__all__ = ["RowBlock", "DenoiserObjective", "DenoisingScore", "mse_row_loss", "WEIGHTINGS"]
+
+#: how the rows of the denoising scores are weighted (:class:`DenoisingScore`)
+WEIGHTINGS = ("eps", "x0")
 
 
 @dataclasses.dataclass
@@ -81,6 +84,8 @@ class DenoiserObjective(Objective):
         n_terms: number of terms of the sum.
         grad_chunk_rows: maximum rows per call in :meth:`value_and_grad`, whose activations are
             kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
+        sample_weight: optional ``(M,)`` factor on the rows of each (noise, timestep) sample, e.g.
+            the x₀-space weighting of :meth:`DenoisingScore.sample_weights` (``None``: 1).
     """
 
     def __init__(
@@ -92,8 +97,11 @@ class DenoiserObjective(Objective):
         row_loss: Callable[[torch.Tensor], torch.Tensor] = mse_row_loss,
         n_terms: int = 1,
         grad_chunk_rows: int | None = None,
+        sample_weight: torch.Tensor | None = None,
     ) -> None:
         check_positive_int(chunk_rows, "chunk_rows")
+        if sample_weight is not None and tuple(sample_weight.shape) != (int(noise.shape[0]),):
+            raise ValueError(f"sample_weight must have one value per sample, shape ({noise.shape[0]},), got {tuple(sample_weight.shape)}")
         if grad_chunk_rows is not None:
             check_positive_int(grad_chunk_rows, "grad_chunk_rows")
         self.backbone = backbone
@@ -102,6 +110,7 @@ class DenoiserObjective(Objective):
         self.chunk_rows = int(chunk_rows)
         self.grad_chunk_rows = int(grad_chunk_rows or chunk_rows)
         self.row_loss = row_loss
+        self.sample_weight = None if sample_weight is None else sample_weight.detach().double().cpu()
         self.n_terms = int(n_terms)
         self.rows = 0
         self.purpose = "search"
@@ -230,6 +239,8 @@ class DenoiserObjective(Objective):
             None if c_el is None else c_el.to(**cast),
         )
         per_row = self.row_loss(pred.float() - eps.float()).double().cpu()
+        if self.sample_weight is not None:
+            per_row = per_row * self.sample_weight[block.sample[rows]]
         self.rows += int(rows.numel())
         return torch.zeros(K, dtype=torch.float64).index_add(0, block.candidate[rows], per_row * block.weight)
 
@@ -246,6 +257,11 @@ class DenoisingScore(BackboneScore):
         reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
+        weighting: ``"eps"`` (the paper's and the official code's: the ε-MSE of every row) or
+            ``"x0"`` (each row's ε-MSE × σ²/α² = (1 − ᾱ_t)/ᾱ_t, the MSE of the implied clean target
+            x̂₀): with x_t = α x₀ + σ ε an ε error δ is an x₀ error σ δ / α, so at a fixed t
+            both rank candidates alike, but a sum over timesteps in ε is dominated by the low-noise
+            terms, which pin x₀ down and carry little pose signal (:data:`WEIGHTINGS`).
     """
 
     def __init__(
@@ -257,8 +273,12 @@ class DenoisingScore(BackboneScore):
         grad_chunk_rows: int = 32,
         reference_input: str = "generation",
         seed: int = 0,
+        weighting: str = "eps",
     ) -> None:
         super().__init__(reference_input=reference_input, seed=seed)
+        if weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
+        self.weighting = weighting
         self.n_samples = check_positive_int(n_samples, "n_samples", integral_floats=False)
         self.n_samples_refine = check_positive_int(n_samples_refine, "n_samples_refine", integral_floats=False)
         self.chunk_rows = check_positive_int(chunk_rows, "chunk_rows", integral_floats=False)
@@ -273,6 +293,7 @@ class DenoisingScore(BackboneScore):
             "timestep_range": list(self.timestep_range),
             "reference_input": self.reference_input,
             "seed": self.seed,
+            **({"weighting": self.weighting} if self.weighting != "eps" else {}),
         }
 
     def row_loss(self, residual: torch.Tensor) -> torch.Tensor:
@@ -283,6 +304,19 @@ class DenoisingScore(BackboneScore):
         return mse_row_loss(residual)
 
     # -- helpers for subclasses --------------------------------------------------------------------
+    def sample_weights(self, backbone: NovelViewBackbone, timesteps: torch.Tensor) -> torch.Tensor | None:
+        """Per-sample row weights of :attr:`weighting` at ``timesteps`` ``(M,)``: ``None`` for ``"eps"``.
+
+        Raises:
+            ValueError: x₀ weighting at a timestep with ᾱ_t = 0 (zero terminal SNR), where x₀ is undefined.
+        """
+        if self.weighting == "eps":
+            return None
+        ab = backbone.alphas_cumprod.detach().double().cpu()[timesteps.cpu()]
+        if bool((ab <= 0).any()):
+            raise ValueError(f"x0 weighting is undefined at timesteps {timesteps.tolist()} (ᾱ_t = 0); use lower timesteps")
+        return (1.0 - ab) / ab
+
     def samples(self, backbone: NovelViewBackbone, purpose: str) -> tuple[torch.Tensor, torch.Tensor]:
         """Fixed noise ``(M, *latent)`` float32 on the backbone's device and timesteps ``(M,)``."""
         if purpose not in ("search", "refine"):

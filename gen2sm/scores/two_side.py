@@ -156,7 +156,8 @@ class TwoSideObjective(DenoiserObjective):
     ) -> None:
         noise, timesteps = score.samples(backbone, purpose)
         super().__init__(
-            backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=score.grad_chunk_rows
+            backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=score.grad_chunk_rows,
+            sample_weight=score.sample_weights(backbone, timesteps),
         )
         self.score, self.views, self.query_cond, self.query_x0 = score, views, query_cond, query_x0
         self.directions = score.directions if purpose == "search" else score.directions_refine

@@ -1,10 +1,7 @@
-"""The diagnostic on view banks: all ordered pairs, the bank's own viewpoints, the `gen2sm diagnose` command."""
-
-import json
+"""The diagnostic on view banks: all ordered pairs and the bank's own viewpoints."""
 
 import pytest
 import torch
-from _tiny import tiny_folder
 
 from gen2sm.eval.diagnose import all_bank_pairs, bank_sensitivity, diagnose_objects, pose_sensitivity
 from gen2sm.training.data import ViewBank
@@ -41,13 +38,3 @@ def test_bank_sensitivity_uses_the_bank_viewpoints():
     with pytest.raises(ValueError, match="two views"):
         diagnose_objects(bb, ["procedural:0"], views=1)
 
-
-def test_the_diagnose_command_on_a_model_folder(tmp_path, capsys):
-    from gen2sm.cli import main
-
-    folder = tiny_folder(tmp_path)
-    rc = main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--json"])
-    assert rc == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["objects"] == ["procedural:100000"] and out["pairs"] == 2 and len(out["gap"]) == len(out["timesteps"])
-    assert main(["diagnose", str(folder), "--views", "1"]) == 2

@@ -94,6 +94,23 @@ def test_value_and_grad_matches_autograd_and_is_chunk_invariant():
     assert float(ga.abs().min()) > 0 and float(ge.abs().min()) > 0
 
 
+def test_sample_weights_multiply_each_samples_rows():
+    bb = ToyBackbone()
+    el, az = torch.tensor([20.0, 50.0]), torch.tensor([120.0, 200.0])
+    plain = Line(bb)(el, az)
+    torch.testing.assert_close(Line(bb, weight=None)(el, az), plain)
+    parts = [Line(bb)(el, az) * 0 for _ in range(M)]
+    for j in range(M):
+        f = Line(bb)
+        f.sample_weight = torch.nn.functional.one_hot(torch.tensor(j), M).double()
+        parts[j] = f(el, az)
+    torch.testing.assert_close(sum(parts), plain)
+    w = torch.tensor([0.5, 2.0, 3.0], dtype=torch.float64)
+    f = Line(bb)
+    f.sample_weight = w
+    torch.testing.assert_close(f(el, az), sum(wj * p for wj, p in zip(w, parts)))
+
+
 def test_bad_inputs_are_named():
     f = Line(ToyBackbone())
     with pytest.raises(ValueError, match="same length"):

@@ -8,6 +8,7 @@ score:
   n_samples: ${n_samples}
   n_samples_refine: ${n_samples_refine}
   timestep_range: ${timestep_range}
+  weighting: ${weighting}
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation

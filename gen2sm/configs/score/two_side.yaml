@@ -8,6 +8,7 @@ score:
   directions: both
   directions_refine: both
   timestep_range: ${timestep_range}
+  weighting: ${weighting}
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
   reference_input: generation
