@@ -10,6 +10,11 @@ them. Layout::
     search/*.yaml        grid_sgd, grid_paper_sgd, cma_sgd, grid
     preset/*.yaml        paper, light, demo       (``Gen2SM.from_config(NAME)``)
 
+Resolvers: ``${gen2sm.model_timestep_range:FOLDER}`` is the score timestep range a model folder
+declares in its ``gen2sm.json`` (``"score_timestep_range"``, written by training from the diagnosed
+rank-1; ``FOLDER`` null: the shipped model), or the official ``[0.4, 0.43]`` if it declares none —
+how the ``demo`` preset reads the shipped model's range instead of hard-coding it.
+
 A group option kept under an old name is a config whose defaults list names the new one and which
 sets ``_deprecated_: "<message>"``: composing it warns with the message (``DeprecationWarning``) and
 removes the marker, so the old name builds the same objects for one release.
@@ -35,12 +40,35 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "DEPRECATED_KEY"]
+__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "model_timestep_range", "DEPRECATED_KEY"]
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PRIMARY = "gen2sm"
 #: the key by which a config marks itself as a deprecated alias (see the module docstring)
 DEPRECATED_KEY = "_deprecated_"
+
+
+def model_timestep_range(folder: str | os.PathLike | None = None) -> list[float]:
+    """The score timestep range declared by a model folder's ``gen2sm.json`` (module docstring).
+
+    Args:
+        folder: the model folder; ``None`` (or ``"null"``) for the shipped model.
+
+    Returns:
+        ``[lo, hi]`` fractions of the schedule: the folder's ``"score_timestep_range"``, or the
+        official ``[0.4, 0.43]`` when the folder declares none (or is not a local folder).
+    """
+    from gen2sm.backbones.zero123_io import read_provenance
+    from gen2sm.backbones.zero123_tiny import shipped_path
+    from gen2sm.diffusion import OFFICIAL_TIMESTEP_RANGE
+
+    path = shipped_path() if folder in (None, "", "null", "None") else Path(os.path.expanduser(str(folder)))
+    declared = read_provenance(path).get("score_timestep_range") if path.is_dir() else None
+    return [float(declared[0]), float(declared[1])] if declared else list(OFFICIAL_TIMESTEP_RANGE)
+
+
+if not OmegaConf.has_resolver("gen2sm.model_timestep_range"):
+    OmegaConf.register_new_resolver("gen2sm.model_timestep_range", model_timestep_range)
 
 
 def available(group: str) -> list[str]:

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["run_demo", "DEMO_PAIR", "demo_assets", "render_demo_assets"]
+__all__ = ["run_demo", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
 
 #: the shipped example: object, reference and query camera viewpoints (elevation°, azimuth°, radius)
 DEMO_PAIR: dict[str, Any] = {
@@ -34,6 +34,42 @@ DEMO_PAIR: dict[str, Any] = {
     "render_size": 128,
     "track": "(a) training objects' unseen views; a small viewpoint change (about 12 degrees)",
 }
+
+
+#: the demo pair of the next shipped model (issue 9), **fixed before that model is trained** by the
+#: rule of :func:`held_out_demo_pair` (seed 0): a held-out object (``procedural:300000+``, never
+#: rendered by training, its diagnosis or the benchmark tracks) and a viewpoint change in [60°, 90°].
+#: It replaces :data:`DEMO_PAIR` once a model that sees the camera ships; it is never swapped for a
+#: pair that happens to work.
+HELD_OUT_DEMO_PAIR: dict[str, Any] = {
+    "object": "procedural:300001",
+    "reference": (39.475606623645966, 0.9858600612533142, 1.8),
+    "query": (2.0151345183278613, 78.15224495413456, 1.8),
+    "render_size": 128,
+    "viewpoint_change": 84.48516227133184,
+    "rule": "held_out_demo_pair(seed=0)",
+}
+
+
+def held_out_demo_pair(seed: int = 0, objects: int = 8, change: tuple[float, float] = (60.0, 90.0)) -> dict[str, Any]:
+    """The pre-registered demo pair: the first seeded pair of held-out objects with a viewpoint change in ``change``.
+
+    Pairs are :func:`gen2sm.data.pairs.synthetic_pairs` of ``procedural:300000`` … ``300000 + objects - 1``
+    (4 queries each, ``seed``), in order; the viewpoint change is the angle of the true relative
+    rotation (:func:`gen2sm.eval.synthetic.viewpoint_change`).
+
+    Raises:
+        ValueError: no pair has a viewpoint change in the range.
+    """
+    from gen2sm.data.pairs import synthetic_pairs
+    from gen2sm.eval.synthetic import viewpoint_change
+
+    for p in synthetic_pairs([f"procedural:{300000 + i}" for i in range(objects)], 4, seed=seed):
+        delta = viewpoint_change(p)
+        if change[0] <= delta <= change[1]:
+            return {"object": p.object, "reference": p.reference, "query": p.query, "render_size": 128,
+                    "viewpoint_change": delta, "rule": f"held_out_demo_pair(seed={seed})"}
+    raise ValueError(f"no pair of {objects} held-out objects has a viewpoint change in {change}; use more objects")
 
 
 def demo_assets() -> Path:

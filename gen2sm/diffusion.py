@@ -37,6 +37,7 @@ __all__ = [
     "ZERO123_DDIM_CONFIG",
     "ZERO123_SCHEDULE_KEYS",
     "PREDICTION_TYPES",
+    "OFFICIAL_TIMESTEP_RANGE",
     "scaled_linear_alphas_cumprod",
     "stratified_timesteps",
     "ddim_timesteps",
@@ -70,6 +71,8 @@ ZERO123_DDIM_CONFIG: dict[str, Any] = {
 ZERO123_SCHEDULE_KEYS = ("beta_start", "beta_end", "beta_schedule", "num_train_timesteps", "prediction_type")
 #: prediction types gen2sm converts to ε
 PREDICTION_TYPES = ("epsilon", "v_prediction")
+#: the official score timesteps' range, fractions of the schedule (``official-code.md`` §2.6)
+OFFICIAL_TIMESTEP_RANGE = (0.4, 0.43)
 
 
 def scaled_linear_alphas_cumprod(

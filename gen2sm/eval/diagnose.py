@@ -24,7 +24,7 @@ import torch
 
 from gen2sm.backbones.base import NovelViewBackbone
 
-__all__ = ["PoseSensitivity", "pose_sensitivity", "diagnose_objects", "bank_sensitivity", "bank_pairs", "all_bank_pairs", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
+__all__ = ["PoseSensitivity", "pose_sensitivity", "diagnose_objects", "bank_sensitivity", "best_timestep_range", "bank_pairs", "all_bank_pairs", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
 
 DEFAULT_TIMESTEPS = (100, 250, 400, 600, 800)
 DEFAULT_ROTATIONS = (45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
@@ -223,3 +223,34 @@ def bank_sensitivity(backbone: NovelViewBackbone, bank, condition_rows: torch.Te
         torch.deg2rad(bank.elevation[ti] - bank.elevation[ci]), torch.deg2rad(bank.azimuth[ti] - bank.azimuth[ci]),
         cond_elevation=torch.deg2rad(bank.elevation[ci]), **kwargs,
     )
+
+
+def best_timestep_range(
+    diagnosis: dict, num_train_timesteps: int = 1000, half_width: float = 0.05
+) -> list[float] | None:
+    """The score's timestep range a model should be read at: around the timestep of highest rank-1.
+
+    Args:
+        diagnosis: a training diagnosis (``{name: PoseSensitivity.to_dict(), ...}`` plus other
+            entries, as ``gen2sm.json``'s ``"diagnostics"``); the rank-1 rate is averaged over its
+            pair sets.
+        num_train_timesteps: length of the model's schedule.
+        half_width: half the range's width, as a fraction of the schedule.
+
+    Returns:
+        ``[lo, hi]`` fractions of the schedule centred on the best timestep (clipped to [0, 1]), or
+        ``None`` if the diagnosis has no pair sets.
+
+    Example:
+        >>> best_timestep_range({"a": {"timesteps": [250, 600], "rank1": [0.2, 0.3]}, "step": 7})
+        [0.55, 0.65]
+    """
+    sets = [v for v in (diagnosis or {}).values() if isinstance(v, dict) and "timesteps" in v and "rank1" in v]
+    if not sets:
+        return None
+    ts = sets[0]["timesteps"]
+    sets = [s for s in sets if s["timesteps"] == ts]
+    mean = [sum(s["rank1"][i] for s in sets) / len(sets) for i in range(len(ts))]
+    best = ts[max(range(len(ts)), key=lambda i: mean[i])] / float(num_train_timesteps)
+    lo, hi = max(0.0, best - half_width), min(1.0, best + half_width)
+    return [round(lo, 6), round(hi, 6)]

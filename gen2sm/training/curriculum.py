@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from gen2sm.backbones.zero123_tiny import save_tiny
-from gen2sm.eval.diagnose import bank_pairs, bank_sensitivity
+from gen2sm.eval.diagnose import bank_pairs, bank_sensitivity, best_timestep_range
 from gen2sm.training.data import PairSampler
 from gen2sm.training.report import sample_grid
 
@@ -92,6 +92,8 @@ class Curriculum(L.Callback):
                 "batch_size": int(self.cfg.optim.batch_size),
             },
             "diagnostics": self.history[-1] if self.history else None,
+            # where the score should read this model: its highest diagnosed rank-1 (presets read it)
+            "score_timestep_range": best_timestep_range(self.history[-1]) if self.history else None,
             **(extra or {}),
         }
         save_tiny(folder, module.ema, info, dtype=torch.float16)
