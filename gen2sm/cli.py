@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--objects", type=int, default=20, help="number of objects (default 20)")
     diag.add_argument("--views", type=int, default=4, help="views per object (default 4); pairs are all ordered pairs")
     diag.add_argument("--seed", type=int, default=123, help="seed of the viewpoints and the noise")
+    diag.add_argument("--predictor", nargs="+", metavar="NAME", default=None,
+                      choices=("model", "copy", "sphere", "plane", "splat"),
+                      help="also measure what geometry alone gives on the same pairs (the ceilings): 'copy' the condition, "
+                      "the 'sphere' proxy warp, a 'plane' splat, the true-depth 'splat'; 'model' is the model itself")
     diag.add_argument("--json", action="store_true", help="print the result as JSON")
 
     demo = sub.add_parser(
@@ -133,12 +137,41 @@ def _diagnose(args: argparse.Namespace) -> int:
     path = shipped_path() if args.model == "shipped" else Path(args.model)
     backbone = load_backbone(path)
     objs = [f"procedural:{args.first_seed + i}" for i in range(args.objects)]
+    if args.predictor:
+        return _ceilings(args, backbone, path, objs)
     res = diagnose_objects(backbone, objs, args.views, seed=args.seed, progress=True)
     if args.json:
         print(json.dumps({"model": str(path), "objects": objs, **res.to_dict()}, indent=1))
     else:
         print(f"model {path}; objects procedural:{args.first_seed}..{args.first_seed + args.objects - 1}, {args.views} views each")
         print(res.table())
+    return 0
+
+
+def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -> int:
+    """``gen2sm diagnose --predictor ...``: the model and the non-learned predictors on the same pairs."""
+    from gen2sm.eval.ceilings import ceilings, model_sensitivity, pairs_of, render_prepared
+
+    size = backbone.capabilities.image_size
+    views = render_prepared(objs, args.views, seed=args.seed, size=size, progress=True)
+    pairs = pairs_of(views)
+    rows: dict[str, dict] = {}
+    timesteps = (200, 400, 600, 800)
+    if "model" in args.predictor:
+        rows["model"] = model_sensitivity(backbone, views, pairs, timesteps=timesteps, seed=args.seed).to_dict()
+    rows.update(ceilings(views, pairs, [p for p in args.predictor if p != "model"]))
+    if args.json:
+        print(json.dumps({"model": str(path), "objects": objs, "pairs": int(len(pairs[0])), "rows": rows}, indent=1))
+        return 0
+    print(f"model {path}; objects {objs[0]}..{objs[-1]}, {args.views} views each, {len(pairs[0])} pairs; "
+          "gap (rank-1; chance 0.125). Predictors ignore x_t: their gap is the same at every t (eps or x0 weighting alike)")
+    print(f"{'':>8} " + " ".join(f"{'t=' + str(t):>16}" for t in timesteps))
+    for name, r in rows.items():
+        if "timesteps" in r:
+            cells = [f"{100 * g:6.1f}% ({k:.2f})" for g, k in zip(r["gap"], r["rank1"])]
+        else:
+            cells = [f"{100 * r['gap']:6.1f}% ({r['rank1']:.2f})"] * len(timesteps)
+        print(f"{name:>8} " + " ".join(f"{c:>16}" for c in cells))
     return 0
 
 

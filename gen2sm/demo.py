@@ -8,7 +8,8 @@ the pose; at large changes it is at chance (the benchmark table in the README). 
 true camera poses (``gen2sm.data.synthetic.save_render``), so the demo knows the answer. It runs the
 ``demo`` preset (the shipped ``zero123_tiny`` backbone, two-side score with 8 intermediate views,
 the official grid) on the CPU — the search starts at the query's elevation from its metadata, as the
-official code starts from an elevation estimate — prints the estimate and its rotation error, and
+official code starts from an elevation estimate — prints the estimate and its rotation error next to
+those of two model-free guesses (:func:`trivial_baselines`: "no change", and a random azimuth), and
 writes ``demo.png`` (reference, query, the intermediate views generated from the reference, the same
 views generated from the query at the estimated pose, and the score over azimuth) and
 ``result.json`` to the output folder.
@@ -24,7 +25,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["run_demo", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
+__all__ = ["run_demo", "trivial_baselines", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
 
 #: the shipped example: object, reference and query camera viewpoints (elevation°, azimuth°, radius)
 DEMO_PAIR: dict[str, Any] = {
@@ -96,6 +97,31 @@ def _truth(reference: Any, query: Any) -> torch.Tensor:
     return Rq @ Rr.T
 
 
+def trivial_baselines(
+    reference_elevation: float, query_elevation: float, reference_rect: torch.Tensor, query_rect: torch.Tensor,
+    truth: torch.Tensor, n_azimuths: int = 720,
+) -> dict[str, Any]:
+    """The errors a model-free guess gets on the pair: "no change" and a random azimuth.
+
+    * ``no_change`` — the query is guessed at the reference's own viewpoint (azimuth 0, the
+      reference's elevation): the rotation error of that guess, degrees;
+    * ``random_azimuth`` — the query's true elevation with a uniformly random azimuth: the median
+      rotation error and the probability of landing within 15° and 30° (``n_azimuths`` even steps).
+    """
+    from gen2sm import geometry
+
+    still = geometry.relative_rotation(reference_elevation, reference_elevation, 0.0, reference_rect, query_rect)
+    az = torch.arange(n_azimuths, dtype=torch.float64) * (360.0 / n_azimuths)
+    R = geometry.relative_rotation(torch.full_like(az, reference_elevation), torch.full_like(az, query_elevation), az,
+                                   reference_rect, query_rect)
+    err = geometry.rotation_error(R, truth.expand(n_azimuths, 3, 3))
+    return {
+        "no_change": float(geometry.rotation_error(still, truth)),
+        "random_azimuth": {"median": float(err.median()), "acc15": float((err < 15.0).double().mean()),
+                           "acc30": float((err < 30.0).double().mean())},
+    }
+
+
 def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, overrides: list[str] | None = None) -> dict:
     """Run the demo (module docstring); returns the result dict also written to ``out/result.json``."""
     from gen2sm import geometry
@@ -119,15 +145,20 @@ def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, over
     q_true = query.meta["looked_at_viewpoint"]
     true_az = float((q_true["azimuth"] - reference.meta["looked_at_viewpoint"]["azimuth"]) % 360.0)
     estimate_seconds = time.perf_counter() - start
+    baselines = trivial_baselines(state.elevation, float(q_true["elevation"]), reference.rect, query.rect, truth)
     result = {
         "reference": "reference.png", "query": "query.png", "pair": {k: list(v) if isinstance(v, tuple) else v for k, v in DEMO_PAIR.items()},
         "estimate": {"elevation": pose.elevation, "azimuth": pose.azimuth},
         "truth": {"elevation": float(q_true["elevation"]), "azimuth": true_az},
         "rotation_error_deg": error, "rows": pose.rows, "seconds": round(estimate_seconds, 1),
+        "baselines": baselines,
     }
     print(f"query viewpoint estimate: elevation {pose.elevation:6.1f}°, azimuth {pose.azimuth:6.1f}° (relative to the reference)")
     print(f"truth:                    elevation {q_true['elevation']:6.1f}°, azimuth {true_az:6.1f}°")
     print(f"rotation error {error:.1f}° ({pose.rows} denoiser rows, {estimate_seconds:.0f} s)")
+    rnd = baselines["random_azimuth"]
+    print(f"baselines: 'no change' (the reference's own viewpoint) {baselines['no_change']:.1f}°; random azimuth at the true "
+          f"elevation: median {rnd['median']:.1f}°, within 30° {100 * rnd['acc30']:.0f}% of the time")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figure = _figure(est, state, query, pose, true_az, out / "demo.png")
@@ -163,36 +194,35 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
 
     cols = min(n, 8)
     rows_per_side = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(2 + 1.3 * cols, 3.0 + 2.8 * rows_per_side))
-    grid = fig.add_gridspec(1 + 2 * rows_per_side, cols, height_ratios=[2.2] + [1.0] * (2 * rows_per_side))
-    ax = fig.add_subplot(grid[0, : cols // 4 or 1])
-    ax.imshow(state.reference.image.permute(1, 2, 0).numpy())
-    ax.set_title("reference", fontsize=9)
-    ax.axis("off")
-    ax = fig.add_subplot(grid[0, cols // 4 or 1 : 2 * (cols // 4 or 1)])
-    ax.imshow(query.image.permute(1, 2, 0).numpy())
-    ax.set_title("query", fontsize=9)
-    ax.axis("off")
-    ax = fig.add_subplot(grid[0, 2 * (cols // 4 or 1) :])
-    ax.plot(azimuths.numpy(), curve, "-o", ms=3)
-    ax.axvline(true_az, color="g", ls="--", label=f"truth {true_az:.0f}°")
-    ax.axvline(pose.azimuth % 360.0, color="r", ls=":", label=f"estimate {pose.azimuth % 360.0:.0f}°")
-    ax.set_xlabel(f"candidate azimuth (elevation {pose.elevation:.0f}°)")
-    ax.set_ylabel("two-side loss")
-    ax.legend(fontsize=8)
-    for side, (title, imgs) in enumerate((("generated from the reference", views), ("generated from the query at the estimate", from_query))):
-        for i in range(n):
-            r, c = divmod(i, cols)
-            a = fig.add_subplot(grid[1 + side * rows_per_side + r, c])
-            a.imshow(imgs[i].clamp(0, 1).permute(1, 2, 0).numpy(), interpolation="nearest")
+    thumb = 1.45  # inches per thumbnail at 100 dpi: 125 px (the model's images are 32 px, shown without smoothing)
+    fig = plt.figure(figsize=(max(11.0, 0.6 + thumb * cols), 3.0 + 2 * (0.35 + thumb) * rows_per_side), dpi=100)
+    top, *sides = fig.subfigures(3, 1, height_ratios=[3.0, (0.35 + thumb) * rows_per_side, (0.35 + thumb) * rows_per_side])
+    ax_ref, ax_query, ax_curve = top.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 2.6], "wspace": 0.4})
+    for ax, img, title in ((ax_ref, state.reference.image, "reference"), (ax_query, query.image, "query")):
+        ax.imshow(img.permute(1, 2, 0).numpy())
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    ax_curve.plot(azimuths.numpy(), curve, "-o", ms=3)
+    ax_curve.axvline(true_az, color="g", ls="--", label=f"truth {true_az:.0f}°")
+    est_az = pose.azimuth % 360.0
+    ax_curve.axvline(est_az, color="r", ls=":", label=f"estimate {est_az:.0f}°")
+    ax_curve.plot([est_az], [float(np.interp(est_az, azimuths.numpy(), curve))], "r*", ms=12)
+    ax_curve.set_xlabel(f"candidate azimuth, degrees (elevation {pose.elevation:.0f}°)")
+    ax_curve.set_ylabel("loss (lower is better)")
+    ax_curve.set_xlim(-8, 368)
+    ax_curve.legend(fontsize=8, loc="upper center")
+    for sub, (title, imgs) in zip(sides, (("generated from the reference", views), ("generated from the query at the estimate", from_query))):
+        sub.suptitle(f"intermediate views (elevation/azimuth), {title}", fontsize=9, x=0.01, ha="left")
+        axes = np.atleast_2d(sub.subplots(rows_per_side, cols, squeeze=False))
+        for i, a in enumerate(axes.flat):
             a.set_xticks([])
             a.set_yticks([])
-            if c == 0 and r == 0:
-                a.set_ylabel(title, fontsize=7, rotation=0, ha="left", va="bottom", labelpad=0)
-                a.yaxis.set_label_coords(0.0, 1.05)
-            a.set_title(f"{float(v_el[i]):.0f}°/{float(v_az[i]):.0f}°", fontsize=6)
-    fig.suptitle("gen2sm demo: intermediate views (elevation/azimuth) from both sides, and the score over azimuth", fontsize=10)
-    fig.tight_layout()
+            if i >= n:
+                a.axis("off")
+                continue
+            a.imshow(imgs[i].clamp(0, 1).permute(1, 2, 0).numpy(), interpolation="nearest")
+            a.set_title(f"{float(v_el[i]):.0f}°/{float(v_az[i]):.0f}°", fontsize=7, pad=2)
+    fig.suptitle("gen2sm demo: the pair, the score over azimuth, and the intermediate views from both sides", fontsize=10)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -37,7 +37,7 @@ from PIL import Image, UnidentifiedImageError
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_finite
 
-__all__ = ["View", "load_view", "read_image", "look_at_warp", "score_image", "generation_thumbnail", "META_KEY"]
+__all__ = ["View", "load_view", "read_image", "look_at_warp", "look_at_homography", "score_image", "generation_thumbnail", "META_KEY"]
 
 #: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose).
 META_KEY = "gen2sm"
@@ -249,6 +249,29 @@ def _default_K(width: int, height: int) -> np.ndarray:
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
+def look_at_homography(
+    mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False
+) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], int]:
+    """The geometry of the look-at warp (§4): ``(H, K_new, rect, bbox, side)``.
+
+    ``H = K_new rect K⁻¹`` maps original pixels to the ``side × side`` warp (OpenCV pixel
+    coordinates, centres at integers); ``K_new`` are the looked-at camera's intrinsics in the warp and
+    ``rect`` its rotation (``x_warp = rect @ x_orig`` in camera coordinates).
+    """
+    ys, xs = np.nonzero(mask)
+    bbox = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+    rect = geometry.look_at_rotation(bbox, K, exact=exact)
+    s_obj = max(bbox[2] - bbox[0], bbox[3] - bbox[1]) * (1.0 + 2.0 * margin)
+    side = max(int(s_obj), 2)
+    s_obj = max(s_obj, 1e-6)
+    centre = np.array([(bbox[0] + bbox[2]) / 2.0 - K[0, 2], (bbox[1] + bbox[3]) / 2.0 - K[1, 2]])
+    f_raw = 0.5 * (K[0, 0] + K[1, 1])
+    f_new = float(np.sqrt(centre @ centre + f_raw * f_raw)) * (side / s_obj)
+    K_new = np.array([[f_new, 0.0, side / 2.0], [0.0, f_new, side / 2.0], [0.0, 0.0, 1.0]])
+    H = K_new @ rect.numpy() @ np.linalg.inv(K)
+    return H, K_new, rect, bbox, side
+
+
 def look_at_warp(
     rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False
 ) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int]]:
@@ -266,17 +289,7 @@ def look_at_warp(
         ``S = int(max(w, h) * (1 + 2 margin))``.
     """
     composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
-    ys, xs = np.nonzero(mask)
-    bbox = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
-    rect = geometry.look_at_rotation(bbox, K, exact=exact)
-    s_obj = max(bbox[2] - bbox[0], bbox[3] - bbox[1]) * (1.0 + 2.0 * margin)
-    side = max(int(s_obj), 2)
-    s_obj = max(s_obj, 1e-6)
-    centre = np.array([(bbox[0] + bbox[2]) / 2.0 - K[0, 2], (bbox[1] + bbox[3]) / 2.0 - K[1, 2]])
-    f_raw = 0.5 * (K[0, 0] + K[1, 1])
-    f_new = float(np.sqrt(centre @ centre + f_raw * f_raw)) * (side / s_obj)
-    K_new = np.array([[f_new, 0.0, side / 2.0], [0.0, f_new, side / 2.0], [0.0, 0.0, 1.0]])
-    H = K_new @ rect.numpy() @ np.linalg.inv(K)
+    H, _, rect, bbox, side = look_at_homography(mask, K, margin=margin, exact=exact)
     warp = cv2.warpPerspective(
         composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255)
     )

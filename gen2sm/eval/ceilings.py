@@ -1,0 +1,218 @@
+r"""What geometry alone gives: the pose-sensitivity gap of non-learned predictors (the ceilings).
+
+A learned novel-view model is read against predictors that need no learning, on the same held-out
+pairs (:mod:`gen2sm.eval.diagnose` for the gap and the rank-1 rate). Each predictor maps the
+condition view and a candidate camera to a predicted target :math:`\hat x_0` (``2 x - 1`` at the
+model size); it ignores the noisy target, so its ε gap at any timestep equals its :math:`x_0` gap,
+
+.. math:: \mathrm{gap} = 1 - \overline{\|\hat x_0(\Delta) - x_0\|^2} \,/\, \overline{\|\hat x_0(\Delta + \omega) - x_0\|^2},
+
+with :math:`\omega` the azimuth rotations of the wrong candidates (45…315°):
+
+* ``copy`` — the condition itself (pose-blind: 0 by construction, the rank-1 rate is chance);
+* ``sphere`` — the condition warped through the proxy sphere of the shipped model's
+  ``camera_warp`` pathway (:func:`gen2sm.backbones.pathways.sphere_warp`);
+* ``plane`` — the object's pixels forward-splatted at one depth, the looked-at camera's distance
+  to the origin (:func:`gen2sm.backbones.splat.forward_splat`): geometry without depth;
+* ``splat`` — forward-splatted with the **true** depth of the render.
+
+Cameras: every prepared view is the render's camera turned to look at the object (the look-at warp,
+:func:`gen2sm.images.look_at_homography`), at the model size; a candidate rotated by ``ω`` is the true
+target camera rotated about the world's z axis by ``ω``. Depth is carried through the warp exactly
+(each model pixel's ray is the warped ray of an original pixel; its depth is read at the nearest one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from gen2sm.eval.diagnose import DEFAULT_ROTATIONS
+
+__all__ = ["PreparedView", "PREDICTORS", "prepare_view", "render_prepared", "predict_x0", "ceilings", "rank1_rate",
+           "pairs_of", "model_sensitivity"]
+
+#: the non-learned predictors (module docstring)
+PREDICTORS = ("copy", "sphere", "plane", "splat")
+
+
+@dataclasses.dataclass
+class PreparedView:
+    """A render prepared like a model input, with its depth and looked-at camera.
+
+    Attributes:
+        image: ``(3, S, S)`` float32 in [0, 1] (the score framing at the model size).
+        mask: ``(S, S)`` bool object mask.
+        depth: ``(S, S)`` float32 depth in the looked-at camera, 0 off the object.
+        K: ``(3, 3)`` float64 intrinsics of the looked-at camera at ``S`` pixels (pixel centres at integers).
+        pose: ``(4, 4)`` float64 world-to-camera pose of the looked-at camera (OpenCV).
+        elevation, azimuth: the looked-at viewpoint, degrees.
+        object: the object's name.
+    """
+
+    image: torch.Tensor
+    mask: torch.Tensor
+    depth: torch.Tensor
+    K: torch.Tensor
+    pose: torch.Tensor
+    elevation: float
+    azimuth: float
+    object: str
+
+
+def prepare_view(render, size: int = 32, margin: float = 0.05) -> PreparedView:
+    """A :class:`PreparedView` of a render (:class:`gen2sm.data.synthetic.Render` with ``depth``)."""
+    from gen2sm.images import load_view, look_at_homography
+
+    if render.depth is None:
+        raise ValueError("the render has no depth; render it with gen2sm.data.synthetic.Renderer")
+    view = load_view(render, margin=margin)
+    image = F.interpolate(view.image[None], size=(size, size), mode="bilinear", align_corners=False, antialias=True)[0]
+    mask = F.interpolate(view.mask[None, None].float(), size=(size, size), mode="area")[0, 0] > 0.5
+    K = np.asarray(render.K, dtype=np.float64)
+    H, K_new, rect, _, side = look_at_homography(render.mask, K, margin=margin)
+    scale = size / side
+    c = (np.arange(size) + 0.5) / scale - 0.5  # model pixel centres in warp coordinates
+    gx, gy = np.meshgrid(c, c)
+    warp_pts = np.stack([gx, gy, np.ones_like(gx)], -1).reshape(-1, 3)
+    raw = warp_pts @ np.linalg.inv(H).T
+    u, v = raw[:, 0] / raw[:, 2], raw[:, 1] / raw[:, 2]
+    h, w = render.depth.shape
+    ui, vi = np.clip(np.round(u).astype(int), 0, w - 1), np.clip(np.round(v).astype(int), 0, h - 1)
+    z_raw = render.depth[vi, ui].astype(np.float64)
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T  # (P, 3), z = 1
+    points = rays * z_raw[:, None] @ rect.numpy().T  # looked-at camera coordinates
+    depth = np.where(z_raw > 0, points[:, 2], 0.0).reshape(size, size).astype(np.float32)
+    depth = np.where(mask.numpy(), depth, 0.0).astype(np.float32)
+    K_s = np.array([[K_new[0, 0] * scale, 0.0, (K_new[0, 2] + 0.5) * scale - 0.5],
+                    [0.0, K_new[1, 1] * scale, (K_new[1, 2] + 0.5) * scale - 0.5], [0.0, 0.0, 1.0]])
+    pose = np.eye(4)
+    pose[:3, :3] = rect.numpy() @ render.pose[:3, :3]
+    pose[:3, 3] = rect.numpy() @ render.pose[:3, 3]
+    la = view.meta["looked_at_viewpoint"]
+    return PreparedView(image.float(), mask, torch.from_numpy(depth), torch.from_numpy(K_s), torch.from_numpy(pose),
+                        float(la["elevation"]), float(la["azimuth"]), str(render.object_name))
+
+
+def render_prepared(
+    objects: Sequence[str], views: int, seed: int = 123, size: int = 32, render_size: int = 128, progress: bool = False
+) -> list[PreparedView]:
+    """``views`` prepared views of each object, at the viewpoints :func:`gen2sm.training.data.render_view_bank` draws."""
+    from gen2sm.data.synthetic import Renderer, load_mesh
+    from gen2sm.training.data import ELEVATION_RANGE, sample_viewpoints
+
+    out = []
+    for i, name in enumerate(tqdm(list(objects), desc="render", disable=not progress)):
+        rng = np.random.default_rng(seed * 1_000_003 + i)
+        with Renderer(load_mesh(name), size=render_size) as renderer:
+            for el, az in sample_viewpoints(views, rng, ELEVATION_RANGE):
+                out.append(prepare_view(renderer.render(float(el), float(az)), size))
+    return out
+
+
+def _rotated_pose(pose: torch.Tensor, omega_deg: float) -> torch.Tensor:
+    """The camera rotated about the world's z axis by ``omega`` (its world-to-camera pose)."""
+    a = np.radians(omega_deg)
+    Rz = torch.tensor([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    out = pose.clone()
+    out[:3, :3] = pose[:3, :3] @ Rz.T
+    return out
+
+
+def predict_x0(name: str, cond: PreparedView, target_pose: torch.Tensor, d_elevation: float, d_azimuth: float) -> torch.Tensor:
+    """A predictor's :math:`\\hat x_0` ``(3, S, S)`` in ``2 x - 1`` for a condition and a candidate camera.
+
+    ``target_pose`` is the candidate's world-to-camera pose (``splat``, ``plane``); ``d_elevation`` and
+    ``d_azimuth`` (degrees) its viewpoint delta from the condition (``sphere``).
+    """
+    from gen2sm.backbones.pathways import sphere_warp
+    from gen2sm.backbones.splat import forward_splat, relative_pose
+
+    x = 2.0 * cond.image[None] - 1.0
+    if name == "copy":
+        return x[0]
+    if name == "sphere":
+        warped, _ = sphere_warp(x, torch.tensor([np.radians(d_elevation)]), torch.tensor([np.radians(d_azimuth)]), torch.zeros(1),
+                                cond_elevation=torch.tensor([np.radians(cond.elevation)]))
+        return warped[0]
+    if name in ("plane", "splat"):
+        depth = cond.depth
+        if name == "plane":
+            origin_depth = float(cond.pose[2, 3])  # the fronto-parallel plane through the world origin
+            depth = torch.where(cond.mask, torch.full_like(depth, origin_depth), torch.zeros_like(depth))
+        R, t = relative_pose(cond.pose[None], target_pose[None])
+        warped, _, _ = forward_splat(x, depth[None, None], cond.K, R, t, background=1.0)
+        return warped[0]
+    raise ValueError(f"unknown predictor {name!r}; known: {PREDICTORS}")
+
+
+def rank1_rate(mse: torch.Tensor) -> float:
+    """Fraction of pairs whose true candidate (column 0) has the lowest error; a tie shares the win.
+
+    A pair whose true candidate ties with ``k`` others at the minimum counts ``1 / (k + 1)``, so a
+    pose-blind predictor (all candidates equal) scores chance, ``1 / columns``.
+    """
+    best = mse.min(1).values
+    at_min = (mse == best[:, None])
+    wins = at_min[:, 0].double() / at_min.sum(1).double()
+    return float(wins.mean())
+
+
+def ceilings(
+    views: Sequence[PreparedView],
+    pairs: tuple[torch.Tensor, torch.Tensor],
+    predictors: Sequence[str] = PREDICTORS,
+    rotations: Sequence[float] = DEFAULT_ROTATIONS,
+) -> dict[str, dict[str, float]]:
+    """The gap and the rank-1 rate of each predictor on ``(condition, target)`` row pairs of ``views``.
+
+    Returns:
+        ``{predictor: {"gap": ..., "rank1": ..., "pairs": P}}`` (chance rank-1 ``1 / (len(rotations) + 1)``).
+    """
+    unknown = sorted(set(predictors) - set(PREDICTORS))
+    if unknown:
+        raise ValueError(f"unknown predictor(s) {unknown}; known: {list(PREDICTORS)}")
+    ci, ti = pairs
+    offsets = [0.0, *[float(r) for r in rotations]]
+    out = {}
+    for name in predictors:
+        mse = torch.empty(len(ci), len(offsets), dtype=torch.float64)
+        for p, (c, t) in enumerate(zip(ci.tolist(), ti.tolist())):
+            cond, tgt = views[c], views[t]
+            x0 = 2.0 * tgt.image - 1.0
+            for k, om in enumerate(offsets):
+                pred = predict_x0(name, cond, _rotated_pose(tgt.pose, om), tgt.elevation - cond.elevation,
+                                  tgt.azimuth - cond.azimuth + om)
+                mse[p, k] = float((pred - x0).pow(2).mean())
+        m_true, m_rot = float(mse[:, 0].mean()), float(mse[:, 1:].mean())
+        out[name] = {"gap": 1.0 - m_true / m_rot if m_rot > 0 else 0.0, "rank1": rank1_rate(mse), "pairs": int(len(ci))}
+    return out
+
+
+def pairs_of(views: Sequence[PreparedView]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every ordered pair of distinct views of the same object, ``(condition rows, target rows)``."""
+    ci: list[int] = []
+    ti: list[int] = []
+    for a, va in enumerate(views):
+        for b, vb in enumerate(views):
+            if a != b and va.object == vb.object:
+                ci.append(a)
+                ti.append(b)
+    return torch.tensor(ci, dtype=torch.int64), torch.tensor(ti, dtype=torch.int64)
+
+
+def model_sensitivity(backbone, views: Sequence[PreparedView], pairs: tuple[torch.Tensor, torch.Tensor], **kwargs):
+    """:func:`gen2sm.eval.diagnose.pose_sensitivity` of a model on the same pairs as :func:`ceilings`."""
+    from gen2sm.eval.diagnose import pose_sensitivity
+
+    ci, ti = pairs
+    img = torch.stack([v.image for v in views])
+    el = torch.tensor([v.elevation for v in views], dtype=torch.float64)
+    az = torch.tensor([v.azimuth for v in views], dtype=torch.float64)
+    return pose_sensitivity(backbone, img[ci], img[ti], torch.deg2rad(el[ti] - el[ci]).float(), torch.deg2rad(az[ti] - az[ci]).float(),
+                            cond_elevation=torch.deg2rad(el[ci]).float(), **kwargs)

@@ -1,0 +1,70 @@
+"""The ceilings: non-learned predictors on held-out pairs, the depth carried through the look-at warp, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("pyrender")
+
+from gen2sm.eval.ceilings import ceilings, pairs_of, prepare_view, rank1_rate, render_prepared  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def views():
+    return render_prepared(["procedural:100000", "procedural:100001"], 3, seed=123)
+
+
+def test_rank1_shares_ties_so_a_blind_predictor_is_at_chance():
+    mse = torch.tensor([[1.0, 2.0, 3.0], [2.0, 1.0, 3.0], [1.0, 1.0, 1.0], [1.0, 1.0, 2.0]])
+    assert rank1_rate(mse) == pytest.approx((1 + 0 + 1 / 3 + 1 / 2) / 4)
+
+
+def test_the_depth_of_a_prepared_view_is_the_renders_surface():
+    from gen2sm.data.synthetic import Renderer, procedural_object
+
+    with Renderer(procedural_object(5), size=128) as r:
+        render = r.render(30.0, 60.0)
+    v = prepare_view(render, size=32)
+    assert v.depth.shape == (32, 32) and bool((v.depth[~v.mask] == 0).all()) and float((v.depth > 0).float().mean()) > 0.2
+    # lift the model pixels with the looked-at camera, then project them into the original render
+    ys, xs = torch.nonzero(v.depth > 0, as_tuple=True)
+    pix = torch.stack([xs.double(), ys.double(), torch.ones_like(xs, dtype=torch.float64)], -1)
+    cam = (pix @ torch.linalg.inv(v.K).T) * v.depth[ys, xs].double()[:, None]
+    world = (cam - v.pose[:3, 3]) @ v.pose[:3, :3]
+    P = torch.from_numpy(render.pose)
+    raw = world @ P[:3, :3].T + P[:3, 3]
+    K = torch.from_numpy(render.K)
+    u = (K[0, 0] * raw[:, 0] / raw[:, 2] + K[0, 2]).round().long().clamp(0, 127)
+    vv = (K[1, 1] * raw[:, 1] / raw[:, 2] + K[1, 2]).round().long().clamp(0, 127)
+    d = torch.from_numpy(render.depth)[vv, u].double()
+    ok = d > 0
+    assert float(ok.double().mean()) > 0.95
+    rel = ((raw[ok, 2] - d[ok]).abs() / d[ok]).median()
+    assert float(rel) < 0.01, float(rel)  # the same surface point, seen from the render's camera
+
+
+def test_geometry_orders_the_ceilings(views):
+    pairs = pairs_of(views)
+    assert len(pairs[0]) == 12 and all(views[c].object == views[t].object for c, t in zip(*pairs))
+    res = ceilings(views, pairs)
+    assert res["copy"]["gap"] == 0.0 and res["copy"]["rank1"] == pytest.approx(0.125)
+    assert res["splat"]["gap"] > res["plane"]["gap"] > 0.02 and res["splat"]["rank1"] > 0.4
+    with pytest.raises(ValueError, match="unknown predictor"):
+        ceilings(views, pairs, ["mirror"])
+
+
+def test_the_diagnose_command_prints_the_ceilings(tmp_path, capsys):
+    from _tiny import tiny_folder
+
+    from gen2sm.cli import main
+
+    folder = tiny_folder(tmp_path)
+    assert main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--predictor", "model", "copy", "splat", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["pairs"] == 2 and set(out["rows"]) == {"model", "copy", "splat"}
+    assert out["rows"]["model"]["timesteps"] == [200, 400, 600, 800] and out["rows"]["copy"]["gap"] == 0.0
+    assert main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--predictor", "copy"]) == 0
+    assert "copy" in capsys.readouterr().out
+    assert np.isfinite(out["rows"]["splat"]["gap"])

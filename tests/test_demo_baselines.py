@@ -1,0 +1,22 @@
+"""The demo's trivial baselines: "no change" and a random azimuth, as known answers."""
+
+import pytest
+import torch
+
+from gen2sm import geometry
+from gen2sm.demo import trivial_baselines
+
+
+def test_at_the_equator_the_baselines_are_the_azimuth_gap():
+    truth = geometry.relative_rotation(0.0, 0.0, 100.0)  # the query is 100 degrees round at the same elevation
+    b = trivial_baselines(0.0, 0.0, torch.eye(3, dtype=torch.float64), torch.eye(3, dtype=torch.float64), truth)
+    assert b["no_change"] == pytest.approx(100.0, abs=1e-6)
+    assert b["random_azimuth"]["median"] == pytest.approx(90.0, abs=0.5)
+    assert b["random_azimuth"]["acc30"] == pytest.approx(60.0 / 360.0, abs=0.005)
+    assert b["random_azimuth"]["acc15"] == pytest.approx(30.0 / 360.0, abs=0.005)
+
+
+def test_no_change_is_exact_when_the_query_did_not_move():
+    rect = geometry.relative_rotation(0.0, 5.0, 3.0)  # any rotation as a look-at warp
+    truth = geometry.relative_rotation(20.0, 20.0, 0.0, rect, rect)
+    assert trivial_baselines(20.0, 20.0, rect, rect, truth)["no_change"] == pytest.approx(0.0, abs=1e-5)
