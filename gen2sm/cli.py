@@ -98,6 +98,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument("config", metavar="CONFIG", help="training YAML, e.g. configs/train/zero123_tiny.yaml")
 
+    tdepth = sub.add_parser(
+        "train-depth",
+        help="train the small depth network of a depth-reprojection pathway (minutes on a CPU)",
+        description="Render prepared views of procedural objects with their depth, train gen2sm.backbones.depth.DepthNet "
+        "(log-depth L1 on the object's pixels) and report its median relative error on held-out objects.",
+    )
+    tdepth.add_argument("out", metavar="OUT_DIR", help="folder for the network (config.json, model.safetensors)")
+    tdepth.add_argument("--first-seed", type=int, default=20, help="first training object (default 20: the main model's wide set)")
+    tdepth.add_argument("--objects", type=int, default=300, help="training objects (default 300)")
+    tdepth.add_argument("--views", type=int, default=8, help="views per object (default 8)")
+    tdepth.add_argument("--steps", type=int, default=1500, help="optimiser steps (default 1500)")
+    tdepth.add_argument("--held-out", type=int, default=20, help="held-out objects procedural:100000+ for the error (default 20)")
+    tdepth.add_argument("--seed", type=int, default=0)
+
     diag = sub.add_parser(
         "diagnose",
         help="measure whether a model sees the camera (the pose-sensitivity gap)",
@@ -111,9 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--views", type=int, default=4, help="views per object (default 4); pairs are all ordered pairs")
     diag.add_argument("--seed", type=int, default=123, help="seed of the viewpoints and the noise")
     diag.add_argument("--predictor", nargs="+", metavar="NAME", default=None,
-                      choices=("model", "copy", "sphere", "plane", "splat"),
+                      choices=("model", "copy", "sphere", "plane", "splat", "splat_pred"),
                       help="also measure what geometry alone gives on the same pairs (the ceilings): 'copy' the condition, "
                       "the 'sphere' proxy warp, a 'plane' splat, the true-depth 'splat'; 'model' is the model itself")
+    diag.add_argument("--depth-net", metavar="FOLDER", default=None,
+                      help="a depth-network folder (gen2sm train-depth) for the splat_pred predictor")
     diag.add_argument("--json", action="store_true", help="print the result as JSON")
 
     demo = sub.add_parser(
@@ -159,7 +175,12 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
     timesteps = (200, 400, 600, 800)
     if "model" in args.predictor:
         rows["model"] = model_sensitivity(backbone, views, pairs, timesteps=timesteps, seed=args.seed).to_dict()
-    rows.update(ceilings(views, pairs, [p for p in args.predictor if p != "model"]))
+    depth_net = None
+    if args.depth_net:
+        from gen2sm.backbones.depth import DepthNet
+
+        depth_net = DepthNet.from_pretrained(args.depth_net)
+    rows.update(ceilings(views, pairs, [p for p in args.predictor if p != "model"], depth_net=depth_net))
     if args.json:
         print(json.dumps({"model": str(path), "objects": objs, "pairs": int(len(pairs[0])), "rows": rows}, indent=1))
         return 0
@@ -172,6 +193,27 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
         else:
             cells = [f"{100 * r['gap']:6.1f}% ({r['rank1']:.2f})"] * len(timesteps)
         print(f"{name:>8} " + " ".join(f"{c:>16}" for c in cells))
+    return 0
+
+
+def _train_depth(args: argparse.Namespace) -> int:
+    import torch
+
+    from gen2sm.training.depth import depth_data, depth_error, train_depth
+
+    if args.objects < 1 or args.views < 1 or args.steps < 1 or args.held_out < 1:
+        raise ValueError("--objects, --views, --steps and --held-out must be positive")
+    torch.manual_seed(args.seed)
+    train = depth_data([f"procedural:{args.first_seed + i}" for i in range(args.objects)], args.views, seed=args.seed)
+    held = depth_data([f"procedural:{100000 + i}" for i in range(args.held_out)], 4, seed=123)
+    net, history = train_depth(*train, steps=args.steps, seed=args.seed)
+    err = depth_error(net, *held)
+    info = {"objects": f"procedural:{args.first_seed}..{args.first_seed + args.objects - 1}", "views": args.views,
+            "steps": args.steps, "final_loss": history[-1], "held_out_median_relative_error": err,
+            "held_out": f"procedural:100000..{100000 + args.held_out - 1} (4 views, seed 123)"}
+    net.save(args.out, info)
+    print(f"depth network in {args.out}: median relative depth error {100 * err:.1f}% on {args.held_out} held-out objects "
+          f"(final training loss {history[-1]:.4f})")
     return 0
 
 
@@ -223,6 +265,10 @@ def _run(argv: Sequence[str] | None) -> int:
 
         train_main(args.config, extra)
         return 0
+    if args.command == "train-depth":
+        if extra:
+            raise ValueError(f"train-depth takes no overrides, got {extra}")
+        return _train_depth(args)
     if args.command == "diagnose":
         if extra:
             raise ValueError(f"diagnose takes no overrides, got {extra}")

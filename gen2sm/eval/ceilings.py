@@ -14,7 +14,9 @@ with :math:`\omega` the azimuth rotations of the wrong candidates (45…315°):
   ``camera_warp`` pathway (:func:`gen2sm.backbones.pathways.sphere_warp`);
 * ``plane`` — the object's pixels forward-splatted at one depth, the looked-at camera's distance
   to the origin (:func:`gen2sm.backbones.splat.forward_splat`): geometry without depth;
-* ``splat`` — forward-splatted with the **true** depth of the render.
+* ``splat`` — forward-splatted with the **true** depth of the render;
+* ``splat_pred`` — forward-splatted with the depth a :class:`gen2sm.backbones.depth.DepthNet`
+  predicts from the condition image (learned, but trained on depth only).
 
 Cameras: every prepared view is the render's camera turned to look at the object (the look-at warp,
 :func:`gen2sm.images.look_at_homography`), at the model size; a candidate rotated by ``ω`` is the true
@@ -37,8 +39,8 @@ from gen2sm.eval.diagnose import DEFAULT_ROTATIONS
 __all__ = ["PreparedView", "PREDICTORS", "prepare_view", "render_prepared", "predict_x0", "ceilings", "rank1_rate",
            "pairs_of", "model_sensitivity"]
 
-#: the non-learned predictors (module docstring)
-PREDICTORS = ("copy", "sphere", "plane", "splat")
+#: the non-learned predictors (module docstring); ``splat_pred`` needs a depth network
+PREDICTORS = ("copy", "sphere", "plane", "splat", "splat_pred")
 
 
 @dataclasses.dataclass
@@ -124,7 +126,8 @@ def _rotated_pose(pose: torch.Tensor, omega_deg: float) -> torch.Tensor:
     return out
 
 
-def predict_x0(name: str, cond: PreparedView, target_pose: torch.Tensor, d_elevation: float, d_azimuth: float) -> torch.Tensor:
+def predict_x0(name: str, cond: PreparedView, target_pose: torch.Tensor, d_elevation: float, d_azimuth: float,
+               depth_net=None) -> torch.Tensor:
     """A predictor's :math:`\\hat x_0` ``(3, S, S)`` in ``2 x - 1`` for a condition and a candidate camera.
 
     ``target_pose`` is the candidate's world-to-camera pose (``splat``, ``plane``); ``d_elevation`` and
@@ -140,8 +143,14 @@ def predict_x0(name: str, cond: PreparedView, target_pose: torch.Tensor, d_eleva
         warped, _ = sphere_warp(x, torch.tensor([np.radians(d_elevation)]), torch.tensor([np.radians(d_azimuth)]), torch.zeros(1),
                                 cond_elevation=torch.tensor([np.radians(cond.elevation)]))
         return warped[0]
-    if name in ("plane", "splat"):
+    if name in ("plane", "splat", "splat_pred"):
         depth = cond.depth
+        if name == "splat_pred":
+            if depth_net is None:
+                raise ValueError("the splat_pred predictor needs a depth network (depth_net=, or --depth-net FOLDER)")
+            with torch.no_grad():
+                pred = depth_net(cond.image[None])[0, 0]
+            depth = torch.where(cond.mask, pred, torch.zeros_like(pred))
         if name == "plane":
             origin_depth = float(cond.pose[2, 3])  # the fronto-parallel plane through the world origin
             depth = torch.where(cond.mask, torch.full_like(depth, origin_depth), torch.zeros_like(depth))
@@ -166,8 +175,9 @@ def rank1_rate(mse: torch.Tensor) -> float:
 def ceilings(
     views: Sequence[PreparedView],
     pairs: tuple[torch.Tensor, torch.Tensor],
-    predictors: Sequence[str] = PREDICTORS,
+    predictors: Sequence[str] = ("copy", "sphere", "plane", "splat"),
     rotations: Sequence[float] = DEFAULT_ROTATIONS,
+    depth_net=None,
 ) -> dict[str, dict[str, float]]:
     """The gap and the rank-1 rate of each predictor on ``(condition, target)`` row pairs of ``views``.
 
@@ -187,7 +197,7 @@ def ceilings(
             x0 = 2.0 * tgt.image - 1.0
             for k, om in enumerate(offsets):
                 pred = predict_x0(name, cond, _rotated_pose(tgt.pose, om), tgt.elevation - cond.elevation,
-                                  tgt.azimuth - cond.azimuth + om)
+                                  tgt.azimuth - cond.azimuth + om, depth_net)
                 mse[p, k] = float((pred - x0).pow(2).mean())
         m_true, m_rot = float(mse[:, 0].mean()), float(mse[:, 1:].mean())
         out[name] = {"gap": 1.0 - m_true / m_rot if m_rot > 0 else 0.0, "rank1": rank1_rate(mse), "pairs": int(len(ci))}
