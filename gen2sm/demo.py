@@ -6,7 +6,7 @@ of the shipped model's training objects from two viewpoints it never saw in trai
 shipped model is weak (its model card), so the demo shows a small viewpoint change, where it finds
 the pose; at large changes it is at chance (the benchmark table in the README). The PNGs carry their
 true camera poses (``gen2sm.data.synthetic.save_render``), so the demo knows the answer. It runs the
-``demo`` preset (the shipped ``zero123_tiny`` backbone, two-side score with 8 intermediate views,
+``demo`` preset (the shipped model, ``backbone=shipped``, two-side score with 8 intermediate views,
 the official grid) on the CPU — the search starts at the query's elevation from its metadata, as the
 official code starts from an elevation estimate — prints the estimate and its rotation error next to
 those of two model-free guesses (:func:`trivial_baselines`: "no change", and a random azimuth), and
