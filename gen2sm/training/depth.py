@@ -80,5 +80,5 @@ def train_depth(
         loss.backward()
         opt.step()
         sched.step()
-        history.append(float(loss))
+        history.append(float(loss.detach()))
     return net.eval(), history
