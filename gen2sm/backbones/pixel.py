@@ -30,18 +30,17 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 
-from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone, resolve_device, resolve_dtype
+from gen2sm.backbones.base import Capabilities, Condition, resolve_device, resolve_dtype
 from gen2sm.backbones.pathways import RAY_FOV, check_pathways, pathway_input
-from gen2sm.backbones.sampling import ddim_generate, guided_output
+from gen2sm.backbones.sampling import UNetBackbone
 from gen2sm.backbones.zero123_io import check_pixel_components, load_pixel_components
-from gen2sm.diffusion import ddim_scheduler, to_epsilon
+from gen2sm.diffusion import ddim_scheduler
 
 __all__ = ["PixelBackbone"]
 
 
-class PixelBackbone(NovelViewBackbone):
+class PixelBackbone(UNetBackbone):
     """A pixel-space Zero123-style model with camera pathways (see the module docstring).
 
     Build it with :meth:`from_pretrained` (a folder written by ``gen2sm train`` or the shipped one,
@@ -137,19 +136,6 @@ class PixelBackbone(NovelViewBackbone):
         }
 
     # -- interface ---------------------------------------------------------------------------------
-    @property
-    def alphas_cumprod(self) -> torch.Tensor:
-        return self._alphas_cumprod
-
-    def _model_input(self, images: torch.Tensor) -> torch.Tensor:
-        if images.ndim != 4 or images.shape[1] != 3:
-            raise ValueError(f"images must have shape (B, 3, H, W), got {tuple(images.shape)}")
-        x = images.to(device=self.device, dtype=torch.float32)
-        size = self.capabilities.image_size
-        if x.shape[-2:] != (size, size):
-            x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
-        return (2.0 * x - 1.0).to(self.dtype)
-
     @torch.no_grad()
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
         """``concat``: the image itself, ``2 x - 1`` at the model size ``(B, C, S, S)``."""
@@ -174,83 +160,25 @@ class PixelBackbone(NovelViewBackbone):
         )
         return self.unet(inp, t.to(self.device), encoder_hidden_states=None, class_labels=labels).sample
 
-    def _inputs(self, cond: Condition, sl: slice, d_elevation: torch.Tensor, d_azimuth: torch.Tensor,
-                d_radius: torch.Tensor, cond_elevation: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"concat": cond["concat"][sl], "d_elevation": d_elevation[sl], "d_azimuth": d_azimuth[sl],
-                "d_radius": d_radius[sl], "cond_elevation": cond_elevation[sl]}
-
-    def _viewpoint(self, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
-                   cond_elevation: torch.Tensor | None) -> tuple[torch.Tensor, ...]:
-        """The relative viewpoint rows ``(n,)`` float32 on the model's device; the condition elevation is required."""
+    def _rows(self, cond: Condition, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
+              cond_elevation: torch.Tensor | None):
+        """``concat`` and the relative viewpoint rows ``(n,)`` float32 on the model's device; the condition elevation is required."""
         if cond_elevation is None:
             raise ValueError(
                 "this pathway model needs the absolute elevation of each condition view (cond_elevation, radians): "
                 "its ray maps and warp are built in the true relative frame"
             )
         ce = torch.as_tensor(cond_elevation).float().reshape(-1).to(self.device)
-        rows = [torch.broadcast_to(torch.as_tensor(x).float().reshape(-1).to(self.device), (n,))
-                for x in (d_elevation, d_azimuth, d_radius)]
-        return (*rows, ce.expand(n) if ce.numel() == 1 else ce)
+        de, da, dr = (torch.broadcast_to(torch.as_tensor(x).float().reshape(-1).to(self.device), (n,))
+                      for x in (d_elevation, d_azimuth, d_radius))
+        ce = ce.expand(n) if ce.numel() == 1 else ce
+        return lambda sl: {"concat": cond["concat"][sl], "d_elevation": de[sl], "d_azimuth": da[sl], "d_radius": dr[sl],
+                           "cond_elevation": ce[sl]}
 
-    def predict_noise(
-        self,
-        x_t: torch.Tensor,
-        t: torch.Tensor,
-        cond: Condition,
-        d_elevation: torch.Tensor,
-        d_azimuth: torch.Tensor,
-        d_radius: torch.Tensor,
-        cond_elevation: torch.Tensor | None = None,
-        guidance: float = 1.0,
-    ) -> torch.Tensor:
-        """Predicted noise, float32; differentiable in the deltas (rays, warp and FiLM label).
-
-        ``guidance = 1`` (the score's setting) runs the conditional branch only; otherwise
-        ``ε_u + guidance (ε_c - ε_u)`` with the zero unconditional branch.
-        """
-        n = x_t.shape[0]
-        view = self._viewpoint(n, d_elevation, d_azimuth, d_radius, cond_elevation)
-        step = self.max_rows or n
-        out = []
-        for i in range(0, n, step):
-            sl = slice(i, i + step)
-            raw = guided_output(self._output, x_t[sl], t[sl], self._inputs(cond, sl, *view), guidance)
-            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
-        return torch.cat(out, 0)
+    def _decode(self, latents: torch.Tensor) -> torch.Tensor:
+        """The latent is the image."""
+        return latents
 
     def scheduler(self) -> Any:
         """A fresh DDIM scheduler of the model (its folder's scheduler config)."""
         return ddim_scheduler(self.scheduler_config)
-
-    @torch.no_grad()
-    def generate(
-        self,
-        cond: Condition,
-        d_elevation: torch.Tensor,
-        d_azimuth: torch.Tensor,
-        d_radius: torch.Tensor,
-        *,
-        cond_elevation: torch.Tensor | None = None,
-        steps: int = 50,
-        guidance: float = 3.0,
-        eta: float = 1.0,
-        generator: torch.Generator | None = None,
-        batch_size: int = 32,
-        progress: bool = False,
-        initial_noise: torch.Tensor | None = None,
-    ) -> GeneratedViews:
-        """DDIM sampling with classifier-free guidance; images in [0, 1]. Deterministic for a seeded ``generator``."""
-        n = len(cond)
-        view = self._viewpoint(n, d_elevation, d_azimuth, d_radius, cond_elevation)
-
-        def denoiser(sl: slice):
-            inputs = self._inputs(cond, sl, *view)
-            return lambda latents, tt: guided_output(self._output, latents, tt, inputs, guidance)
-
-        images = ddim_generate(
-            n=n, denoiser=denoiser, decode=lambda latents: latents, scheduler=self.scheduler,
-            latent_shape=self.capabilities.latent_shape, alphas_cumprod=self.alphas_cumprod, device=self.device,
-            dtype=self.dtype, steps=steps, eta=eta, generator=generator, batch_size=batch_size, progress=progress,
-            initial_noise=initial_noise,
-        )
-        return GeneratedViews(images, [{} for _ in range(n)])

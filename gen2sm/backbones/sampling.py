@@ -9,18 +9,25 @@ other.
 * :func:`guided_output` — the conditional output (``guidance == 1``) or
   ``out_u + s (out_c - out_u)`` computed in **one doubled batch** ``[unconditional, conditional]``;
 * :func:`ddim_generate` — seeded DDIM sampling in chunks, with optional shared starting noise
-  (common random numbers), decoded to images in [0, 1].
+  (common random numbers), decoded to images in [0, 1];
+* :class:`UNetBackbone` — the base class of both models: the model-size input, ``predict_noise``
+  and ``generate`` written once over the hooks each model implements.
 """
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-__all__ = ["RawOutput", "randn", "guided_output", "ddim_generate"]
+from gen2sm.backbones.base import Condition, GeneratedViews, NovelViewBackbone
+from gen2sm.diffusion import to_epsilon
+
+__all__ = ["RawOutput", "randn", "guided_output", "ddim_generate", "UNetBackbone"]
 
 #: ``(x_t, t, inputs, unconditional) -> raw UNet output``: ``inputs`` are the per-row conditioning
 #: tensors of a model (``None`` entries allowed), ``unconditional`` an optional bool ``(B,)`` mask of
@@ -118,3 +125,117 @@ def ddim_generate(
             latents = latents.to(dtype)
         images.append(((decode(latents).float() + 1.0) / 2.0).clamp(0.0, 1.0).cpu())
     return torch.cat(images, 0)
+
+
+class UNetBackbone(NovelViewBackbone):
+    """What the diffusers-UNet backbones share: the model-size input, noise prediction and sampling.
+
+    Subclasses set ``_alphas_cumprod`` (a buffer), ``prediction_type`` and :attr:`capabilities`, and
+    implement the hooks:
+
+    * :meth:`_rows` — the conditioning of every row (from the condition and the viewpoint deltas),
+      prepared once per call and returned as ``rows(slice) -> inputs`` for a chunk of rows;
+    * :meth:`_output` — the UNet's raw output for ``(x_t, t, inputs, unconditional)`` (:data:`RawOutput`);
+    * :meth:`_decode` — final latents → images in ``[-1, 1]``;
+    * :meth:`scheduler` — a fresh diffusers DDIM scheduler of the model.
+
+    :meth:`predict_noise` and :meth:`generate` run those through :func:`guided_output`,
+    :func:`gen2sm.diffusion.to_epsilon` and :func:`ddim_generate`; ``max_rows`` (``None``: all rows at
+    once) bounds the rows per UNet call of :meth:`predict_noise`.
+    """
+
+    max_rows: int | None = None
+    prediction_type: str = "epsilon"
+
+    @property
+    def alphas_cumprod(self) -> torch.Tensor:
+        return self._alphas_cumprod
+
+    def _model_input(self, images: torch.Tensor) -> torch.Tensor:
+        """Images ``(B, 3, H, W)`` in [0, 1] → ``2 x - 1`` at the model's image size, in the model dtype."""
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"images must have shape (B, 3, H, W), got {tuple(images.shape)}")
+        x = images.to(device=self.device, dtype=torch.float32)
+        size = self.capabilities.image_size
+        if x.shape[-2:] != (size, size):
+            x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        return (2.0 * x - 1.0).to(self.dtype)
+
+    @abstractmethod
+    def _rows(self, cond: Condition, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
+              cond_elevation: torch.Tensor | None) -> Callable[[slice], Mapping[str, Any]]:
+        """The per-row conditioning of ``n`` rows, as a function of a slice of them."""
+
+    @abstractmethod
+    def _output(self, x_t: torch.Tensor, t: torch.Tensor, inputs: Mapping[str, Any], unconditional: torch.Tensor | None) -> torch.Tensor:
+        """The UNet's raw output (ε or v) in the model dtype."""
+
+    @abstractmethod
+    def _decode(self, latents: torch.Tensor) -> torch.Tensor:
+        """Final latents → images in ``[-1, 1]``."""
+
+    @abstractmethod
+    def scheduler(self) -> Any:
+        """A fresh diffusers DDIM scheduler of the model."""
+
+    def predict_noise(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        cond: Condition,
+        d_elevation: torch.Tensor,
+        d_azimuth: torch.Tensor,
+        d_radius: torch.Tensor,
+        cond_elevation: torch.Tensor | None = None,
+        guidance: float = 1.0,
+    ) -> torch.Tensor:
+        """Predicted noise, float32; differentiable in the deltas.
+
+        ``guidance = 1`` (the score's setting) runs the conditional branch only; otherwise
+        ``ε_u + guidance (ε_c - ε_u)`` with the model's zero unconditional branch.
+        """
+        n = x_t.shape[0]
+        rows = self._rows(cond, n, d_elevation, d_azimuth, d_radius, cond_elevation)
+        step = self.max_rows or n
+        out = []
+        for i in range(0, n, step):
+            sl = slice(i, i + step)
+            raw = guided_output(self._output, x_t[sl], t[sl], rows(sl), guidance)
+            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
+        return torch.cat(out, 0)
+
+    @torch.no_grad()
+    def generate(
+        self,
+        cond: Condition,
+        d_elevation: torch.Tensor,
+        d_azimuth: torch.Tensor,
+        d_radius: torch.Tensor,
+        *,
+        cond_elevation: torch.Tensor | None = None,
+        steps: int = 50,
+        guidance: float = 3.0,
+        eta: float = 1.0,
+        generator: torch.Generator | None = None,
+        batch_size: int = 32,
+        progress: bool = False,
+        initial_noise: torch.Tensor | None = None,
+    ) -> GeneratedViews:
+        """DDIM sampling with classifier-free guidance, decoded in chunks; images in [0, 1].
+
+        Deterministic for a seeded ``generator`` (CPU generators work for any device).
+        """
+        n = len(cond)
+        rows = self._rows(cond, n, d_elevation, d_azimuth, d_radius, cond_elevation)
+
+        def denoiser(sl: slice):
+            inputs = rows(sl)
+            return lambda latents, tt: guided_output(self._output, latents, tt, inputs, guidance)
+
+        images = ddim_generate(
+            n=n, denoiser=denoiser, decode=self._decode, scheduler=self.scheduler,
+            latent_shape=self.capabilities.latent_shape, alphas_cumprod=self.alphas_cumprod, device=self.device,
+            dtype=self.dtype, steps=steps, eta=eta, generator=generator, batch_size=batch_size, progress=progress,
+            initial_noise=initial_noise,
+        )
+        return GeneratedViews(images, [{} for _ in range(n)])

@@ -57,9 +57,9 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone, resolve_device, resolve_dtype
+from gen2sm.backbones.base import Capabilities, Condition, resolve_device, resolve_dtype
 from gen2sm.backbones.camera import FLAVORS, Flavor, camera_embedding
-from gen2sm.backbones.sampling import ddim_generate, guided_output, randn
+from gen2sm.backbones.sampling import UNetBackbone, randn
 from gen2sm.backbones.zero123_io import (
     CLIP_MEAN,
     CLIP_STD,
@@ -68,9 +68,10 @@ from gen2sm.backbones.zero123_io import (
     SCALE_FACTOR,
     check_components,
     is_pixel_folder,
+    load_zero123_components,
     vae_factor,
 )
-from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod, to_epsilon
+from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod
 
 __all__ = [
     "Zero123Backbone",
@@ -98,7 +99,7 @@ def clip_preprocess(x: torch.Tensor, size: int = 224) -> torch.Tensor:
     return (x - mean) / std
 
 
-class Zero123Backbone(NovelViewBackbone):
+class Zero123Backbone(UNetBackbone):
     """A Zero123-family model (see the module docstring for every convention).
 
     Build it with :meth:`from_pretrained` (a diffusers-format folder) or :meth:`from_components`.
@@ -218,8 +219,6 @@ class Zero123Backbone(NovelViewBackbone):
             ValueError: missing folder or component, a scheduler that disagrees with the Zero123
                 schedule, or shapes that do not fit together (the message names the component).
         """
-        from gen2sm.backbones.zero123_io import load_zero123_components
-
         if is_pixel_folder(path):
             warnings.warn(
                 "Zero123Backbone.from_pretrained of a pixel-space model folder is deprecated; "
@@ -245,19 +244,6 @@ class Zero123Backbone(NovelViewBackbone):
         }
 
     # -- interface ---------------------------------------------------------------------------------
-    @property
-    def alphas_cumprod(self) -> torch.Tensor:
-        return self._alphas_cumprod
-
-    def _model_input(self, images: torch.Tensor) -> torch.Tensor:
-        if images.ndim != 4 or images.shape[1] != 3:
-            raise ValueError(f"images must have shape (B, 3, H, W), got {tuple(images.shape)}")
-        x = images.to(device=self.device, dtype=torch.float32)
-        size = self.capabilities.image_size
-        if x.shape[-2:] != (size, size):
-            x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
-        return (2.0 * x - 1.0).to(self.dtype)
-
     @torch.no_grad()
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
         """CLIP embedding ``clip`` ``(B, 1, D)`` and unscaled posterior mode ``concat`` ``(B, 4, h, w)``."""
@@ -304,73 +290,19 @@ class Zero123Backbone(NovelViewBackbone):
             context = context * keep.view(-1, 1, 1)
         return self.unet(torch.cat([x_t, concat], dim=1), t.to(self.device), encoder_hidden_states=context).sample
 
-    def _inputs(self, cond: Condition, sl: slice, embedding: torch.Tensor) -> dict[str, torch.Tensor]:
-        return {"concat": cond["concat"][sl], "context": self.context(cond["clip"][sl], embedding[sl])}
-
-    def predict_noise(
-        self,
-        x_t: torch.Tensor,
-        t: torch.Tensor,
-        cond: Condition,
-        d_elevation: torch.Tensor,
-        d_azimuth: torch.Tensor,
-        d_radius: torch.Tensor,
-        cond_elevation: torch.Tensor | None = None,
-        guidance: float = 1.0,
-    ) -> torch.Tensor:
-        """Predicted noise, float32; differentiable in the deltas (the context path).
-
-        ``guidance = 1`` (the score's setting) runs the conditional branch only; otherwise
-        ``ε_u + guidance (ε_c - ε_u)`` with the zero unconditional branch.
-        """
+    def _rows(self, cond: Condition, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
+              cond_elevation: torch.Tensor | None):
+        """``concat`` and the context ``projection(cat[clip, T])`` of rows; differentiable in the deltas (through ``T``)."""
         emb = self.camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation).to(self.device)
-        step = self.max_rows or x_t.shape[0]
-        out = []
-        for i in range(0, x_t.shape[0], step):
-            sl = slice(i, i + step)
-            raw = guided_output(self._output, x_t[sl], t[sl], self._inputs(cond, sl, emb), guidance)
-            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
-        return torch.cat(out, 0)
+        return lambda sl: {"concat": cond["concat"][sl], "context": self.context(cond["clip"][sl], emb[sl])}
+
+    def _decode(self, latents: torch.Tensor) -> torch.Tensor:
+        """The VAE decoder of the unscaled latents."""
+        return self.vae.decode(latents / SCALE_FACTOR).sample
 
     def scheduler(self) -> Any:
         """A fresh DDIM scheduler with the Zero123 sampling settings (:data:`gen2sm.diffusion.ZERO123_DDIM_CONFIG`)."""
         return ddim_scheduler()
-
-    @torch.no_grad()
-    def generate(
-        self,
-        cond: Condition,
-        d_elevation: torch.Tensor,
-        d_azimuth: torch.Tensor,
-        d_radius: torch.Tensor,
-        *,
-        cond_elevation: torch.Tensor | None = None,
-        steps: int = 50,
-        guidance: float = 3.0,
-        eta: float = 1.0,
-        generator: torch.Generator | None = None,
-        batch_size: int = 32,
-        progress: bool = False,
-        initial_noise: torch.Tensor | None = None,
-    ) -> GeneratedViews:
-        """DDIM sampling with classifier-free guidance, decoded in chunks; images in [0, 1].
-
-        Deterministic for a seeded ``generator`` (CPU generators work for any device).
-        """
-        n = len(cond)
-        emb = self.camera_embedding(d_elevation, d_azimuth, d_radius, cond_elevation).to(self.device)
-
-        def denoiser(sl: slice):
-            inputs = self._inputs(cond, sl, emb)
-            return lambda latents, tt: guided_output(self._output, latents, tt, inputs, guidance)
-
-        images = ddim_generate(
-            n=n, denoiser=denoiser, decode=lambda latents: self.vae.decode(latents / SCALE_FACTOR).sample,
-            scheduler=self.scheduler, latent_shape=self.capabilities.latent_shape, alphas_cumprod=self.alphas_cumprod,
-            device=self.device, dtype=self.dtype, steps=steps, eta=eta, generator=generator, batch_size=batch_size,
-            progress=progress, initial_noise=initial_noise,
-        )
-        return GeneratedViews(images, [{} for _ in range(n)])
 
 
 def _legacy_pixel_model(

@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from gen2sm.eval.diagnose import DEFAULT_ROTATIONS
+from gen2sm.eval.diagnose import DEFAULT_ROTATIONS, bank_sensitivity, ordered_pairs
 
 __all__ = ["PreparedView", "PREDICTORS", "prepare_view", "render_prepared", "predict_x0", "ceilings", "rank1_rate",
            "pairs_of", "model_sensitivity"]
@@ -70,11 +70,12 @@ class PreparedView:
 def prepare_view(render, size: int = 32, margin: float = 0.05) -> PreparedView:
     """A :class:`PreparedView` of a render (:class:`gen2sm.data.synthetic.Render` with ``depth``)."""
     from gen2sm.images import load_view, look_at_homography
+    from gen2sm.training.data import model_size
 
     if render.depth is None:
         raise ValueError("the render has no depth; render it with gen2sm.data.synthetic.Renderer")
     view = load_view(render, margin=margin)
-    image = F.interpolate(view.image[None], size=(size, size), mode="bilinear", align_corners=False, antialias=True)[0]
+    image = model_size(view.image, size)
     mask = F.interpolate(view.mask[None, None].float(), size=(size, size), mode="area")[0, 0] > 0.5
     K = np.asarray(render.K, dtype=np.float64)
     H, K_new, rect, _, side = look_at_homography(render.mask, K, margin=margin)
@@ -206,23 +207,14 @@ def ceilings(
 
 def pairs_of(views: Sequence[PreparedView]) -> tuple[torch.Tensor, torch.Tensor]:
     """Every ordered pair of distinct views of the same object, ``(condition rows, target rows)``."""
-    ci: list[int] = []
-    ti: list[int] = []
-    for a, va in enumerate(views):
-        for b, vb in enumerate(views):
-            if a != b and va.object == vb.object:
-                ci.append(a)
-                ti.append(b)
-    return torch.tensor(ci, dtype=torch.int64), torch.tensor(ti, dtype=torch.int64)
+    return ordered_pairs([v.object for v in views])
 
 
 def model_sensitivity(backbone, views: Sequence[PreparedView], pairs: tuple[torch.Tensor, torch.Tensor], **kwargs):
-    """:func:`gen2sm.eval.diagnose.pose_sensitivity` of a model on the same pairs as :func:`ceilings`."""
-    from gen2sm.eval.diagnose import pose_sensitivity
+    """:func:`gen2sm.eval.diagnose.bank_sensitivity` of a model on the same pairs as :func:`ceilings`."""
+    from types import SimpleNamespace
 
-    ci, ti = pairs
-    img = torch.stack([v.image for v in views])
-    el = torch.tensor([v.elevation for v in views], dtype=torch.float64)
-    az = torch.tensor([v.azimuth for v in views], dtype=torch.float64)
-    return pose_sensitivity(backbone, img[ci], img[ti], torch.deg2rad(el[ti] - el[ci]).float(), torch.deg2rad(az[ti] - az[ci]).float(),
-                            cond_elevation=torch.deg2rad(el[ci]).float(), **kwargs)
+    bank = SimpleNamespace(images=torch.stack([v.image for v in views]),
+                           elevation=torch.tensor([v.elevation for v in views], dtype=torch.float64),
+                           azimuth=torch.tensor([v.azimuth for v in views], dtype=torch.float64))
+    return bank_sensitivity(backbone, bank, *pairs, **kwargs)

@@ -24,7 +24,7 @@ import torch
 
 from gen2sm.backbones.base import NovelViewBackbone
 
-__all__ = ["PoseSensitivity", "pose_sensitivity", "diagnose_objects", "bank_sensitivity", "best_timestep_range", "bank_pairs", "all_bank_pairs", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
+__all__ = ["PoseSensitivity", "pose_sensitivity", "diagnose_objects", "bank_sensitivity", "best_timestep_range", "bank_pairs", "all_bank_pairs", "ordered_pairs", "DEFAULT_TIMESTEPS", "DEFAULT_ROTATIONS"]
 
 DEFAULT_TIMESTEPS = (100, 250, 400, 600, 800)
 DEFAULT_ROTATIONS = (45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
@@ -166,15 +166,22 @@ def bank_pairs(bank, n_pairs: int, seed: int = 0) -> tuple[torch.Tensor, torch.T
     return torch.as_tensor(cond), torch.as_tensor(tgt)
 
 
+def ordered_pairs(groups: Sequence) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every ordered ``(a, b)`` pair of distinct rows with the same group label, ``(condition rows, target rows)``.
+
+    Groups come in the order they first appear, rows in ascending order within a group.
+    """
+    members: dict = {}
+    for row, g in enumerate(groups):
+        members.setdefault(g, []).append(row)
+    ci = [a for rows in members.values() for a in rows for b in rows if a != b]
+    ti = [b for rows in members.values() for a in rows for b in rows if a != b]
+    return torch.tensor(ci, dtype=torch.int64), torch.tensor(ti, dtype=torch.int64)
+
+
 def all_bank_pairs(bank) -> tuple[torch.Tensor, torch.Tensor]:
     """Every ordered (condition, target) row pair of distinct views of the same object in a view bank."""
-    ci: list[int] = []
-    ti: list[int] = []
-    for o in range(len(bank.objects)):
-        rows = torch.nonzero(bank.object_index == o).flatten().tolist()
-        ci += [a for a in rows for b in rows if a != b]
-        ti += [b for a in rows for b in rows if a != b]
-    return torch.tensor(ci, dtype=torch.int64), torch.tensor(ti, dtype=torch.int64)
+    return ordered_pairs(bank.object_index.tolist())
 
 
 def diagnose_objects(

@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-__all__ = ["ViewBank", "render_view_bank", "PairBatch", "PairSampler", "ELEVATION_RANGE"]
+__all__ = ["ViewBank", "render_view_bank", "PairBatch", "PairSampler", "ELEVATION_RANGE", "model_size", "sample_viewpoints"]
 
 ELEVATION_RANGE = (-5.0, 85.0)
 
@@ -102,8 +102,8 @@ class ViewBank:
         )
 
 
-def _model_size(image: torch.Tensor, size: int) -> torch.Tensor:
-    """The backbone's resize (``Zero123Backbone._model_input``): antialiased bilinear to ``size``."""
+def model_size(image: torch.Tensor, size: int) -> torch.Tensor:
+    """The backbones' resize (``UNetBackbone._model_input``) of one image ``(C, H, W)``: antialiased bilinear to ``size``."""
     return F.interpolate(image[None], size=(size, size), mode="bilinear", align_corners=False, antialias=True)[0]
 
 
@@ -152,8 +152,8 @@ def render_view_bank(
         with Renderer(load_mesh(name), size=render_size, lighting=lighting) as renderer:
             for el, az in sample_viewpoints(views_per_object, rng, elevation_range):
                 view = load_view(renderer.render(float(el), float(az), radius))
-                imgs.append(_model_size(view.image, size).half())
-                gens.append(_model_size(view.generation_image, size).half())
+                imgs.append(model_size(view.image, size).half())
+                gens.append(model_size(view.generation_image, size).half())
                 la = view.meta["looked_at_viewpoint"]
                 els.append(la["elevation"])
                 azs.append(la["azimuth"])
