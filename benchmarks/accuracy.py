@@ -23,7 +23,8 @@ the same number of denoiser rows ``R = 2 N M``:
 For each (track, method): accuracy at 15°/30°, median rotation error, the same for pairs whose
 viewpoint change is at least 120°, a histogram of the azimuth error (12 bins of 30°), the accuracy
 of a random-azimuth guess and the p-value of the observed acc@30 against it (exact Poisson-binomial),
-rows and seconds per query. Results go to ``--out`` (``results.json``, ``table.md``,
+the acc@30 and median error of a **"no change"** guess (the reference's own viewpoint: its error is the
+viewpoint change δ itself), rows and seconds per query. Results go to ``--out`` (``results.json``, ``table.md``,
 ``histograms.png``) after every pair, so an interrupted run keeps what it measured. Example::
 
     python benchmarks/accuracy.py --tracks a b c d --objects 8 --queries 3 --out benchmarks/results/accuracy
@@ -95,6 +96,9 @@ def summary(results: list[PairResult]) -> dict:
         "large_acc30": sum(r.rotation_error < 30 for r in large) / len(large) if large else float("nan"),
         "large_median": statistics.median([r.rotation_error for r in large]) if large else float("nan"),
         "chance_acc30": chance, "p_value": p, "histogram": error_histogram(results),
+        # "no change": the identity relative rotation, whose error is the viewpoint change itself
+        "no_change_acc30": sum(viewpoint_change(r.pair) < 30 for r in results) / len(results),
+        "no_change_median": statistics.median([viewpoint_change(r.pair) for r in results]),
         "rows_per_query": s["rows_per_query"], "seconds_per_query": s["seconds_per_query"],
     }
     return out
@@ -115,13 +119,14 @@ def write(out: Path, all_results: dict, meta: dict) -> None:
         rows.append(
             f"| {track} | {method} | {s['pairs']} | {100 * s['acc15']:.0f}% | {100 * s['acc30']:.0f}% | {s['median']:.1f}° | "
             f"{s['large_pairs']} | {100 * s['large_acc30']:.0f}% | {s['large_median']:.1f}° | {100 * s['chance_acc30']:.0f}% | "
+            f"{100 * s['no_change_acc30']:.0f}% / {s['no_change_median']:.0f}° | "
             f"{s['p_value']:.2g} | {' '.join(map(str, s['histogram']))} | {s['rows_per_query']:.0f} | {s['seconds_per_query']:.1f} |"
         )
     (out / "results.json").write_text(json.dumps(data, indent=1))
     header = (
         "| track | method | pairs | acc@15 | acc@30 | median | pairs δ≥120° | acc@30 δ≥120° | median δ≥120° | chance acc@30 | "
-        "p (vs chance) | azimuth-error histogram (−180…180, 30° bins) | rows/query | s/query |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "no change acc@30 / median | p (vs chance) | azimuth-error histogram (−180…180, 30° bins) | rows/query | s/query |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     (out / "table.md").write_text(header + "\n" + "\n".join(rows) + "\n")
     try:
@@ -215,6 +220,7 @@ def main(argv: list[str] | None = None) -> None:
                 s = summary(all_results[key])
                 print(f"{key:>22}: acc@30 {100 * s['acc30']:5.1f}%  median {s['median']:6.1f}°  "
                       f"δ≥120° acc@30 {100 * s['large_acc30']:5.1f}% (n={s['large_pairs']})  chance {100 * s['chance_acc30']:.0f}% "
+                      f"no change {100 * s['no_change_acc30']:.0f}% "
                       f"p={s['p_value']:.2g}  {s['rows_per_query']:.0f} rows/q  {time.time() - t0:.0f} s", flush=True)
     write(out, all_results, meta)
     print((out / "table.md").read_text())

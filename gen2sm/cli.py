@@ -125,11 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--views", type=int, default=4, help="views per object (default 4); pairs are all ordered pairs")
     diag.add_argument("--seed", type=int, default=123, help="seed of the viewpoints and the noise")
     diag.add_argument("--predictor", nargs="+", metavar="NAME", default=None,
-                      choices=("model", "copy", "sphere", "plane", "splat", "splat_pred"),
+                      choices=("model", "copy", "sphere", "plane", "splat", "splat_pred", "camera_splat"),
                       help="also measure what geometry alone gives on the same pairs (the ceilings): 'copy' the condition, "
                       "the 'sphere' proxy warp, a 'plane' splat, the true-depth 'splat'; 'model' is the model itself")
     diag.add_argument("--depth-net", metavar="FOLDER", default=None,
-                      help="a depth-network folder (gen2sm train-depth) for the splat_pred predictor")
+                      help="a depth-network folder (gen2sm train-depth) for the splat_pred and camera_splat predictors (default: the model's own depth/ sub-folder when it has one)")
     diag.add_argument("--json", action="store_true", help="print the result as JSON")
 
     demo = sub.add_parser(
@@ -140,7 +140,57 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default="gen2sm_demo", metavar="DIR", help="folder for the figure and the result (default gen2sm_demo)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    pairs = sub.add_parser(
+        "pairs",
+        help="sample evaluation pairs of a dataset as E2VG does (GSO, NAVI, or gen2sm's folder format)",
+        description="Read a posed dataset (E2VG's GSO renders or NAVI v1.0, or folders with poses.json or a COLMAP "
+        "text model; gen2sm.data.folder) and write its (reference, query) pairs as JSON lines: up to --max-pairs per "
+        "object from the dataset's reference view, seeded as E2VG samples them.",
+    )
+    pairs.add_argument("dataset", help="the dataset root (or one object folder)")
+    pairs.add_argument("--kind", default="auto", choices=("auto", "gso", "navi", "folder"), help="layout (default: detected)")
+    pairs.add_argument("--max-pairs", type=int, default=20, help="pairs per object (default 20, as E2VG)")
+    pairs.add_argument("--seed", type=int, default=0, help="the shuffle's seed (default 0, as E2VG)")
+    pairs.add_argument("--no-self", action="store_true", help="drop a self-pair (reference = query) that E2VG's sampling keeps")
+    pairs.add_argument("--out", default=None, metavar="FILE", help="write the JSON lines here (default: standard output)")
+
+    report = sub.add_parser(
+        "report",
+        help="the paper's Tables 1-2 and plots from evaluation results (JSON lines)",
+        description="Read results files (JSON lines: a header, then one line per pair with its rotation error) and "
+        "write Table 1 and Table 2 of the paper in markdown and CSV (one row per file; accuracies per object, then "
+        "averaged over objects) and PNG plots: error CDF, accuracy vs viewpoint change, per-object accuracy, and a "
+        "contact sheet of the worst pairs.",
+    )
+    report.add_argument("results", nargs="+", help="results files (.jsonl)")
+    report.add_argument("--out", default="gen2sm_report", metavar="DIR", help="output folder (default gen2sm_report)")
     return parser
+
+
+def _report(args: argparse.Namespace) -> int:
+    from gen2sm.eval.report import write_report
+
+    rows = write_report(args.results, args.out)
+    print((Path(args.out) / "table1.md").read_text(), end="")
+    print(f"{len(rows)} row(s); tables and plots in {args.out}")
+    return 0
+
+
+def _pairs(args: argparse.Namespace) -> int:
+    from gen2sm.data.datasets import dataset_pairs, pair_to_dict
+
+    if args.max_pairs < 1:
+        raise ValueError("--max-pairs must be >= 1")
+    found = dataset_pairs(args.dataset, args.kind, args.max_pairs, args.seed, include_self=not args.no_self)
+    lines = "".join(json.dumps(pair_to_dict(p)) + "\n" for p in found)
+    if args.out:
+        Path(args.out).write_text(lines)
+        objects = len({p.object for p in found})
+        print(f"{len(found)} pairs of {objects} objects written to {args.out}")
+    else:
+        sys.stdout.write(lines)
+    return 0
 
 
 def _diagnose(args: argparse.Namespace) -> int:
@@ -175,7 +225,7 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
     timesteps = (200, 400, 600, 800)
     if "model" in args.predictor:
         rows["model"] = model_sensitivity(backbone, views, pairs, timesteps=timesteps, seed=args.seed).to_dict()
-    depth_net = None
+    depth_net = getattr(backbone, "depth_net", None)  # a camera_splat model's own, unless one is named
     if args.depth_net:
         from gen2sm.backbones.depth import DepthNet
 
@@ -186,13 +236,13 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
         return 0
     print(f"model {path}; objects {objs[0]}..{objs[-1]}, {args.views} views each, {len(pairs[0])} pairs; "
           "gap (rank-1; chance 0.125). Predictors ignore x_t: their gap is the same at every t (eps or x0 weighting alike)")
-    print(f"{'':>8} " + " ".join(f"{'t=' + str(t):>16}" for t in timesteps))
+    print(f"{'':>12} " + " ".join(f"{'t=' + str(t):>16}" for t in timesteps))
     for name, r in rows.items():
         if "timesteps" in r:
             cells = [f"{100 * g:6.1f}% ({k:.2f})" for g, k in zip(r["gap"], r["rank1"])]
         else:
             cells = [f"{100 * r['gap']:6.1f}% ({r['rank1']:.2f})"] * len(timesteps)
-        print(f"{name:>8} " + " ".join(f"{c:>16}" for c in cells))
+        print(f"{name:>12} " + " ".join(f"{c:>16}" for c in cells))
     return 0
 
 
@@ -273,6 +323,14 @@ def _run(argv: Sequence[str] | None) -> int:
         if extra:
             raise ValueError(f"diagnose takes no overrides, got {extra}")
         return _diagnose(args)
+    if args.command == "report":
+        if extra:
+            raise ValueError(f"report takes no overrides, got {extra}")
+        return _report(args)
+    if args.command == "pairs":
+        if extra:
+            raise ValueError(f"pairs takes no overrides, got {extra}")
+        return _pairs(args)
     if args.command == "demo":
         if extra:
             raise ValueError(f"demo takes no overrides, got {extra}")

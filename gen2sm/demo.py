@@ -1,10 +1,8 @@
 r"""``gen2sm demo``: the whole pipeline with the shipped small model on a shipped example pair.
 
-The example pair (``gen2sm/assets/demo/reference.png`` and ``query.png``) are 128-px renders of one
-of the shipped model's training objects from two viewpoints it never saw in training — the
-**training objects' unseen views** track (a) of ``benchmarks/accuracy.py`` — about 12° apart: the
-shipped model is weak (its model card), so the demo shows a small viewpoint change, where it finds
-the pose; at large changes it is at chance (the benchmark table in the README). The PNGs carry their
+The example pair (``gen2sm/assets/demo/reference.png`` and ``query.png``) are 128-px renders of a
+**held-out object** (never trained on) from two viewpoints 84° apart (:data:`DEMO_PAIR`, fixed by a
+seeded rule before the shipped model was trained; :func:`held_out_demo_pair`). The PNGs carry their
 true camera poses (``gen2sm.data.synthetic.save_render``), so the demo knows the answer. It runs the
 ``demo`` preset (the shipped model, ``backbone=shipped``, two-side score with 8 intermediate views,
 the official grid) on the CPU — the search starts at the query's elevation from its metadata, as the
@@ -27,21 +25,11 @@ import torch
 
 __all__ = ["run_demo", "trivial_baselines", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
 
-#: the shipped example: object, reference and query camera viewpoints (elevation°, azimuth°, radius)
-DEMO_PAIR: dict[str, Any] = {
-    "object": "procedural:1",
-    "reference": (16.0, 17.6, 1.8),
-    "query": (10.1, 7.3, 1.8),
-    "render_size": 128,
-    "track": "(a) training objects' unseen views; a small viewpoint change (about 12 degrees)",
-}
-
-
-#: the demo pair of the next shipped model (issue 9), **fixed before that model is trained** by the
-#: rule of :func:`held_out_demo_pair` (seed 0): a held-out object (``procedural:300000+``, never
-#: rendered by training, its diagnosis or the benchmark tracks) and a viewpoint change in [60°, 90°].
-#: It replaces :data:`DEMO_PAIR` once a model that sees the camera ships; it is never swapped for a
-#: pair that happens to work.
+#: the demo pair, **fixed before the model that runs it was trained** by the rule of
+#: :func:`held_out_demo_pair` (seed 0): a held-out object (``procedural:300000+``, never rendered by
+#: training, its diagnosis or the benchmark tracks) and a viewpoint change in [60°, 90°]. It is never
+#: swapped for a pair that happens to work. (Until the depth-splat model shipped, the demo showed a
+#: training object 12° apart: ``procedural:1`` at (16.0, 17.6) → (10.1, 7.3).)
 HELD_OUT_DEMO_PAIR: dict[str, Any] = {
     "object": "procedural:300001",
     "reference": (39.475606623645966, 0.9858600612533142, 1.8),
@@ -50,6 +38,9 @@ HELD_OUT_DEMO_PAIR: dict[str, Any] = {
     "viewpoint_change": 84.48516227133184,
     "rule": "held_out_demo_pair(seed=0)",
 }
+
+#: the shipped example: object, reference and query camera viewpoints (elevation°, azimuth°, radius)
+DEMO_PAIR: dict[str, Any] = {**HELD_OUT_DEMO_PAIR, "track": "a held-out object (never trained on), 84° apart"}
 
 
 def held_out_demo_pair(seed: int = 0, objects: int = 8, change: tuple[float, float] = (60.0, 90.0)) -> dict[str, Any]:

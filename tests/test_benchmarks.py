@@ -52,3 +52,7 @@ def test_accuracy_benchmark_runs_every_track_kind(tmp_path, capsys):
     per_candidate = {k.split("/")[1]: v["pairs"][0]["rows"] for k, v in runs.items() if k.startswith("a/")}
     assert per_candidate["two_side"] == per_candidate["one_side"] == per_candidate["generate_match"]
     assert "| a | two_side |" in (tmp_path / "table.md").read_text() and "p (vs chance)" in capsys.readouterr().out
+    for v in runs.values():  # "no change" errs by the viewpoint change itself
+        s, changes = v["summary"], [p["viewpoint_change"] for p in v["pairs"]]
+        assert s["no_change_median"] == pytest.approx(sorted(changes)[len(changes) // 2])
+        assert s["no_change_acc30"] == sum(c < 30 for c in changes) / len(changes)

@@ -15,3 +15,9 @@ def test_the_pre_registered_pair_is_what_its_rule_gives():
 def test_the_rule_refuses_an_impossible_range():
     with pytest.raises(ValueError, match="no pair"):
         held_out_demo_pair(0, objects=1, change=(179.0, 180.0))
+
+
+def test_the_demo_runs_the_pre_registered_pair():
+    from gen2sm.demo import DEMO_PAIR
+
+    assert all(DEMO_PAIR[k] == HELD_OUT_DEMO_PAIR[k] for k in ("object", "reference", "query", "render_size"))

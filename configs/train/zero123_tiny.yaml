@@ -6,6 +6,8 @@ threads: 2                     # torch threads (the CPU machines have 2 cores)
 run_dir: runs/zero123_tiny     # checkpoints, logs, diagnostics, sample grids, the latest export
 output: gen2sm/assets/zero123_tiny   # the final export (fp16 safetensors, gen2sm.json, training.png)
 init_from: null                # optional model folder to warm-start from (e.g. a run without the warp pathway)
+pathways: [camera_rays, camera_warp, camera_film]   # camera_splat also needs depth_net (configs/train/zero123_tiny_splat.yaml)
+depth_net: null                # the DepthNet folder a camera_splat model starts from (gen2sm train-depth)
 
 data:
   cache: runs/banks            # rendered view banks (safetensors), reused across runs
@@ -23,6 +25,7 @@ optim:
   batch_size: 64
   lr: 3.0e-4
   warmup_steps: 200
+  depth_lr: 1.0e-4             # the depth network of a camera_splat model, trained end to end (0: frozen)
   weight_decay: 0.0
   ema_decay: 0.999
 
@@ -32,6 +35,7 @@ diffusion:
   focus_fraction: 0.5
 
 curriculum:
+  start_stage: 1               # 2 skips the core-objects stage (a warm-started model)
   target_gap: 0.10             # pose-sensitivity gap at t=400 on unseen views of the core objects
   stage1_min_steps: 500
   stage1_max_steps: 1500

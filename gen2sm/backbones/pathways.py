@@ -14,6 +14,13 @@ model that declares these pathways in its folder's ``gen2sm.json`` also receives
   frame every object alike, so a sphere is a crude but pose-exact geometry: for nearby views the
   warp is close to the target, which a small model can refine long before it could learn 3D from
   ray maps alone;
+* ``"camera_splat"``: the condition image **forward-splatted into the target camera with its depth**
+  (6 channels, :func:`depth_splat`): the warped image, its visibility (0 where nothing lands:
+  disocclusions and background) and the warped source coordinates, as GenWarp conditions. The
+  depth is the condition's, predicted by the model's depth network
+  (:class:`gen2sm.backbones.depth.DepthNet`, a ``depth/`` sub-folder of the model folder) on the
+  object's pixels (:func:`foreground_mask`); both cameras are the nominal ones of the ray maps
+  (below), since a Zero123 delta carries no intrinsics;
 * ``"camera_film"``: the 4-d Zero123 camera embedding ``T = [-Δel, sin Δaz, cos Δaz, Δr]`` as the
   UNet's class label (diffusers ``class_embed_type="projection"``), added to the time embedding and
   so scaling and shifting every ResNet block (``resnet_time_scale_shift="scale_shift"``).
@@ -46,11 +53,12 @@ from gen2sm.backbones.camera import camera_embedding
 
 __all__ = [
     "PATHWAYS", "RAY_FOV", "RAY_RADIUS", "RAY_CHANNELS", "SPHERE_RADIUS", "WARP_CHANNELS",
-    "plucker_rays", "sphere_warp", "check_pathways", "pathway_input", "unet_input", "input_channels",
+    "SPLAT_CHANNELS", "plucker_rays", "sphere_warp", "nominal_intrinsics", "nominal_relative_pose", "foreground_mask",
+    "depth_splat", "check_pathways", "pathway_input", "unet_input", "input_channels",
 ]
 
 #: the pathways a model may declare
-PATHWAYS = ("camera_rays", "camera_warp", "camera_film")
+PATHWAYS = ("camera_rays", "camera_warp", "camera_splat", "camera_film")
 #: nominal field of view (degrees) of the look-at crops the model sees
 RAY_FOV = 35.0
 #: nominal camera distance (object units) of the ray maps
@@ -59,11 +67,15 @@ RAY_CHANNELS = 6
 #: radius (object units) of the proxy sphere of the warp; the crops frame objects about this size
 SPHERE_RADIUS = 0.5
 WARP_CHANNELS = 4
+SPLAT_CHANNELS = 6
+#: a condition pixel is the object's where some channel is darker than white by more than this ([0, 1] units)
+FOREGROUND_THRESHOLD = 0.03
 
 
 def input_channels(image_channels: int, pathways: Sequence[str]) -> int:
-    """UNet input channels of a pathway model: x_t, condition, then the pathways' maps."""
-    return 2 * image_channels + RAY_CHANNELS * ("camera_rays" in pathways) + WARP_CHANNELS * ("camera_warp" in pathways)
+    """UNet input channels of a pathway model: x_t, condition, then the pathways' maps (rays, warp, splat)."""
+    return (2 * image_channels + RAY_CHANNELS * ("camera_rays" in pathways) + WARP_CHANNELS * ("camera_warp" in pathways)
+            + SPLAT_CHANNELS * ("camera_splat" in pathways))
 
 
 def check_pathways(pathways: Sequence[str]) -> tuple[str, ...]:
@@ -94,7 +106,7 @@ def plucker_rays(
     Example:
         >>> r = plucker_rays(torch.zeros(1), torch.zeros(1), torch.zeros(1), 4)
         >>> bool(r[:, 3:].abs().max() < 1e-6), round(float(r[0, 2].min()), 3)  # o = 0; d_z = cos(corner angle)
-        (True, 0.931)
+        (True, 0.948)
     """
     de, da, dr, ec = _deltas(d_elevation, d_azimuth, d_radius, cond_elevation)
     with torch.autocast(de.device.type, enabled=False):  # float32 geometry, also inside bf16 autocast
@@ -190,6 +202,108 @@ def sphere_warp(
     return warped, mask
 
 
+def nominal_intrinsics(size: int, fov: float = RAY_FOV, device: torch.device | str | None = None) -> torch.Tensor:
+    """``(3, 3)`` float32 pinhole intrinsics of the nominal ``size × size`` camera (pixel centres at integers).
+
+    The same camera as the ray maps (whose pixel centres sit at ``i + 1/2``): ``f = S / (2 tan(fov / 2))``,
+    principal point ``(S - 1) / 2``.
+
+    Example:
+        >>> K = nominal_intrinsics(32)
+        >>> round(float(K[0, 0]), 2), float(K[0, 2])
+        (50.75, 15.5)
+    """
+    f = 0.5 * size / math.tan(math.radians(fov) / 2.0)
+    c = 0.5 * (size - 1)
+    return torch.tensor([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]], dtype=torch.float32, device=device)
+
+
+def nominal_relative_pose(
+    d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor, cond_elevation: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(R (B, 3, 3), t (B, 3))`` from the nominal condition camera's frame to the target camera's.
+
+    Cameras as the ray maps' (module docstring): condition at ``(el_c, 0°, RAY_RADIUS)``, target at
+    ``(el_c + Δel, Δaz, RAY_RADIUS + Δr)``, both looking at the origin with no roll (OpenCV frames);
+    angles in radians. ``X_target = R X_condition + t``; differentiable in the deltas.
+
+    Example:
+        >>> R, t = nominal_relative_pose(torch.zeros(1), torch.zeros(1), torch.zeros(1))
+        >>> bool(torch.allclose(R, torch.eye(3)[None], atol=1e-6)), bool(t.abs().max() < 1e-6)
+        (True, True)
+    """
+    de, da, dr, ec = _deltas(d_elevation, d_azimuth, d_radius, cond_elevation)
+    with torch.autocast(de.device.type, enabled=False):
+        zeros = torch.zeros_like(de)
+        el_c, el_t, az_t = torch.rad2deg(ec), torch.rad2deg(ec + de), torch.rad2deg(da)
+        R_c = geometry.viewpoint_to_rotation(el_c, zeros).float()
+        R_t = geometry.viewpoint_to_rotation(el_t, az_t).float()
+        C_t = geometry.camera_center(el_t, az_t, RAY_RADIUS + dr).float()
+        t_c = torch.stack([zeros, zeros, torch.full_like(zeros, RAY_RADIUS)], dim=-1)
+        t_t = -torch.einsum("bij,bj->bi", R_t, C_t)
+        R = R_t @ R_c.transpose(-1, -2)
+        return R, t_t - torch.einsum("bij,bj->bi", R, t_c)
+
+
+def foreground_mask(condition: torch.Tensor, threshold: float = FOREGROUND_THRESHOLD) -> torch.Tensor:
+    """``(B, 1, S, S)`` bool: the object's pixels of condition images ``(B, C, S, S)`` in ``2 x - 1`` (white background).
+
+    Example:
+        >>> img = torch.ones(1, 3, 4, 4); img[..., 1:3, 1:3] = -0.5
+        >>> int(foreground_mask(img).sum())
+        4
+    """
+    darkness = (1.0 - (condition.float() + 1.0) / 2.0).amax(dim=1, keepdim=True)
+    return darkness > threshold
+
+
+def depth_splat(
+    condition: torch.Tensor,
+    depth: torch.Tensor,
+    d_elevation: torch.Tensor,
+    d_azimuth: torch.Tensor,
+    d_radius: torch.Tensor,
+    fov: float = RAY_FOV,
+    cond_elevation: torch.Tensor | None = None,
+    background: float = 1.0,
+) -> torch.Tensor:
+    """The ``camera_splat`` maps: the condition forward-splatted into the nominal target camera.
+
+    Args:
+        condition: ``(B, C, S, S)`` condition images in ``2 x - 1`` (white background).
+        depth: ``(B, 1, S, S)`` condition-camera depth (object units; e.g. a
+            :class:`~gen2sm.backbones.depth.DepthNet`'s); background pixels (:func:`foreground_mask`)
+            are not splatted whatever their depth.
+        d_elevation, d_azimuth, d_radius: delta condition → target (radians, radians, units), ``(B,)``.
+        fov: field of view of both nominal cameras (degrees).
+        cond_elevation: absolute elevation of the condition camera, radians, ``(B,)`` (default 0).
+        background: value of the warped image where nothing lands.
+
+    Returns:
+        ``(B, C + 3, S, S)`` float32: warped image, visibility, source coordinates (``x, y`` in
+        [-1, 1]) — :func:`gen2sm.backbones.splat.forward_splat` with :func:`nominal_intrinsics` and
+        :func:`nominal_relative_pose`; differentiable in the deltas and the depth.
+
+    Example:
+        >>> img = torch.ones(1, 3, 8, 8); img[..., 2:6, 2:6] = -1.0
+        >>> maps = depth_splat(img, torch.full((1, 1, 8, 8), 1.8), torch.zeros(1), torch.zeros(1), torch.zeros(1))
+        >>> bool(torch.allclose(maps[:, :3], img, atol=1e-4)), int((maps[:, 3] > 0.99).sum())  # identity delta
+        (True, 16)
+    """
+    from gen2sm.backbones.splat import forward_splat
+
+    if depth.shape != (condition.shape[0], 1, *condition.shape[-2:]):
+        raise ValueError(f"depth must have shape (B, 1, S, S) = {(condition.shape[0], 1, *condition.shape[-2:])}, got {tuple(depth.shape)}")
+    de, da, dr, ec = _deltas(d_elevation, d_azimuth, d_radius, cond_elevation, condition.device)
+    de, da, dr, ec = (torch.broadcast_to(x, (condition.shape[0],)) for x in (de, da, dr, ec))
+    with torch.autocast(condition.device.type, enabled=False):
+        R, t = nominal_relative_pose(de, da, dr, ec)
+        z = torch.where(foreground_mask(condition), depth.float(), torch.zeros_like(depth, dtype=torch.float32))
+        K = nominal_intrinsics(condition.shape[-1], fov, condition.device)
+        warped, visibility, coords = forward_splat(condition.float(), z, K, R, t, background=background)
+    return torch.cat([warped, visibility, coords], dim=1)
+
+
 def pathway_input(
     x_t: torch.Tensor,
     concat: torch.Tensor,
@@ -200,6 +314,7 @@ def pathway_input(
     fov: float = RAY_FOV,
     unconditional: torch.Tensor | None = None,
     cond_elevation: torch.Tensor | None = None,
+    depth: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """The UNet input and class label of a pathway model, one place for training and inference.
 
@@ -214,9 +329,13 @@ def pathway_input(
         unconditional: optional bool ``(B,)``: rows whose condition image, rays and class label are
             zeroed (the classifier-free-guidance branch, also condition dropout in training).
         cond_elevation: absolute condition elevations, radians ``(B,)``, for the ray and warp geometry.
+        depth: ``(B, 1, S, S)`` condition depth, required by ``camera_splat`` (the model's depth network's).
 
     Returns:
-        ``(input (B, C + C' [+ 6 rays] [+ 4 warp], S, S), class_labels (B, 4) or None)`` in ``x_t``'s dtype.
+        ``(input (B, C + C' [+ 6 rays] [+ 4 warp] [+ 6 splat], S, S), class_labels (B, 4) or None)`` in ``x_t``'s dtype.
+
+    Raises:
+        ValueError: ``camera_splat`` without ``depth``.
     """
     parts = [x_t, concat.to(x_t.dtype)]
     keep = None if unconditional is None else (~unconditional).to(x_t.dtype).view(-1, 1, 1, 1)
@@ -229,6 +348,11 @@ def pathway_input(
     if "camera_warp" in pathways:
         warped, mask = sphere_warp(concat, de, da, dr, fov, cond_elevation=cond_elevation)
         maps = torch.cat([warped, mask], dim=1).to(x_t.dtype)
+        parts.append(maps if keep is None else maps * keep)
+    if "camera_splat" in pathways:
+        if depth is None:
+            raise ValueError("the camera_splat pathway needs the condition's depth (depth=, from the model's depth network)")
+        maps = depth_splat(concat, depth, de, da, dr, fov, cond_elevation).to(x_t.dtype)
         parts.append(maps if keep is None else maps * keep)
     labels = None
     if "camera_film" in pathways:

@@ -3,9 +3,11 @@ r"""Pixel-space novel-view models with camera pathways: gen2sm's own small model
 A :class:`PixelBackbone` runs a diffusers ``UNet2DConditionModel`` whose "latent" is the image itself,
 ``2 x - 1`` at ``unet.sample_size`` — no VAE, no CLIP, no cross-attention. The condition image
 enters as ``c_concat`` in the same form, and the camera through the **pathways** the model declares
-(:mod:`gen2sm.backbones.pathways`): Plücker ray maps and a proxy-sphere warp concatenated to the
-input, and FiLM of every ResNet block from Zero123's camera vector (the UNet's class label). The UNet
-input is ``[x_t, condition, rays?, warp?]``.
+(:mod:`gen2sm.backbones.pathways`): Plücker ray maps, a proxy-sphere warp and a depth splat
+concatenated to the input, and FiLM of every ResNet block from Zero123's camera vector (the UNet's
+class label). The UNet input is ``[x_t, condition, rays?, warp?, splat?]``. A ``camera_splat`` model
+carries its depth network (:class:`gen2sm.backbones.depth.DepthNet`, the folder's ``depth/``), which
+:meth:`PixelBackbone.encode` runs once per condition image (the condition's ``depth``).
 
 Conventions (each pinned by a test):
 
@@ -34,7 +36,7 @@ import torch
 from gen2sm.backbones.base import Capabilities, Condition, resolve_device, resolve_dtype
 from gen2sm.backbones.pathways import RAY_FOV, check_pathways, pathway_input
 from gen2sm.backbones.sampling import UNetBackbone
-from gen2sm.backbones.zero123_io import check_pixel_components, load_pixel_components
+from gen2sm.backbones.zero123_io import check_pixel_components, load_pixel_components, resolve_folder
 from gen2sm.diffusion import ddim_scheduler
 
 __all__ = ["PixelBackbone"]
@@ -55,6 +57,7 @@ class PixelBackbone(UNetBackbone):
         gradient_checkpointing: checkpoint the UNet blocks when gradients are needed.
         info: provenance recorded in :meth:`identity` (folder, licence, training, ...).
         ray_fov: field of view (degrees) of the ray maps and the warp.
+        depth_net: the depth network of a ``camera_splat`` model (required by that pathway).
     """
 
     #: the "latent" is the image (kept as an attribute for code that asks)
@@ -69,10 +72,14 @@ class PixelBackbone(UNetBackbone):
         gradient_checkpointing: bool = False,
         info: Mapping[str, Any] | None = None,
         ray_fov: float = RAY_FOV,
+        depth_net: torch.nn.Module | None = None,
     ) -> None:
         super().__init__()
         self.pathways = check_pathways(pathways)
         check_pixel_components(unet, self.pathways)
+        if ("camera_splat" in self.pathways) != (depth_net is not None):
+            raise ValueError("a camera_splat model needs its depth network (depth_net=, the folder's depth/), and only such a model takes one")
+        self.depth_net = None if depth_net is None else depth_net.requires_grad_(False).eval()
         if scheduler_config is None:
             raise ValueError("a pixel-space model needs its scheduler_config (the folder's scheduler/scheduler_config.json)")
         self.scheduler_config = dict(scheduler_config)
@@ -123,6 +130,10 @@ class PixelBackbone(UNetBackbone):
         kwargs.setdefault("pathways", info.get("pathways", ()))
         kwargs.setdefault("scheduler_config", info.get("scheduler_config"))
         kwargs.setdefault("ray_fov", float(info.get("ray_fov", RAY_FOV)))
+        if "camera_splat" in kwargs["pathways"] and "depth_net" not in kwargs:
+            from gen2sm.backbones.depth import DepthNet
+
+            kwargs["depth_net"] = DepthNet.from_pretrained(resolve_folder(path) / "depth").float()
         return cls(unet, info=info, **kwargs).to(resolve_device(device))
 
     def identity(self) -> dict[str, Any]:
@@ -138,8 +149,14 @@ class PixelBackbone(UNetBackbone):
     # -- interface ---------------------------------------------------------------------------------
     @torch.no_grad()
     def encode(self, images: torch.Tensor, meta: Sequence[Mapping[str, Any]] | None = None) -> Condition:
-        """``concat``: the image itself, ``2 x - 1`` at the model size ``(B, C, S, S)``."""
-        return Condition({"concat": self._model_input(images)})
+        """``concat``: the image itself, ``2 x - 1`` at the model size ``(B, C, S, S)``; with ``camera_splat``
+        also its ``depth`` ``(B, 1, S, S)`` float32 from the model's depth network."""
+        concat = self._model_input(images)
+        if self.depth_net is None:
+            return Condition({"concat": concat})
+        with torch.autocast(concat.device.type, enabled=False):
+            depth = self.depth_net(((concat.float() + 1.0) / 2.0).clamp(0.0, 1.0)).float()
+        return Condition({"concat": concat, "depth": depth})
 
     @torch.no_grad()
     def encode_target(
@@ -156,7 +173,7 @@ class PixelBackbone(UNetBackbone):
         x_t = x_t.to(self.dtype)
         inp, labels = pathway_input(
             x_t, inputs["concat"].to(self.dtype), inputs["d_elevation"], inputs["d_azimuth"], inputs["d_radius"],
-            self.pathways, self.ray_fov, unconditional, inputs["cond_elevation"],
+            self.pathways, self.ray_fov, unconditional, inputs["cond_elevation"], inputs.get("depth"),
         )
         return self.unet(inp, t.to(self.device), encoder_hidden_states=None, class_labels=labels).sample
 
@@ -172,8 +189,11 @@ class PixelBackbone(UNetBackbone):
         de, da, dr = (torch.broadcast_to(torch.as_tensor(x).float().reshape(-1).to(self.device), (n,))
                       for x in (d_elevation, d_azimuth, d_radius))
         ce = ce.expand(n) if ce.numel() == 1 else ce
+        if "camera_splat" in self.pathways and "depth" not in cond.tensors:
+            raise ValueError("this camera_splat model's condition has no depth: encode the condition with this model's encode()")
+        depth = cond.tensors.get("depth")
         return lambda sl: {"concat": cond["concat"][sl], "d_elevation": de[sl], "d_azimuth": da[sl], "d_radius": dr[sl],
-                           "cond_elevation": ce[sl]}
+                           "cond_elevation": ce[sl], **({} if depth is None else {"depth": depth[sl]})}
 
     def _decode(self, latents: torch.Tensor) -> torch.Tensor:
         """The latent is the image."""

@@ -20,6 +20,7 @@ A **pixel-space model folder** (gen2sm's own models, e.g. the shipped one)::
       unet/              config.json + diffusion_pytorch_model[.VARIANT].safetensors
       scheduler/         scheduler_config.json   (its own noise schedule and prediction type: used)
       gen2sm.json        "latent": "pixel", the camera "pathways", "ray_fov", "prediction_type", ...
+      depth/             config.json + model.safetensors: the depth network (camera_splat models only)
 
 Weights are read with safetensors, or ``torch.load(..., weights_only=True)`` for ``.bin``; nothing is
 unpickled. Every shape is checked against the others with an error naming the component.
@@ -317,7 +318,7 @@ def check_pixel_components(unet: Any, pathways: Sequence[str]) -> None:
         raise ValueError(
             f"unet: a pixel-space model with pathways {list(pathways)} needs {want} input channels "
             f"(x_t {uc.out_channels} + condition {uc.out_channels}{' + rays 6' if 'camera_rays' in pathways else ''}"
-            f"{' + warp 4' if 'camera_warp' in pathways else ''}), got {uc.in_channels}"
+            f"{' + warp 4' if 'camera_warp' in pathways else ''}{' + splat 6' if 'camera_splat' in pathways else ''}), got {uc.in_channels}"
         )
     film = getattr(uc, "class_embed_type", None) == "projection" and getattr(uc, "projection_class_embeddings_input_dim", None) == 4
     if ("camera_film" in pathways) != film:

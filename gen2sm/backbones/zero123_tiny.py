@@ -9,10 +9,14 @@ What it is (the model card of the shipped weights is ``gen2sm/assets/zero123_tin
 * **pixel space**: the "latent" is the image itself, ``2 x - 1`` at ``32 × 32`` (no VAE, scale 1);
   the condition image enters as ``c_concat`` in the same form;
 * **no CLIP and no cross-attention**: the camera reaches the UNet through the pathways of
-  :mod:`gen2sm.backbones.pathways` — Plücker ray maps and the proxy-sphere warp with its mask
-  concatenated to the input (so the input is ``[x_t (3), condition (3), rays (6), warp (4)]`` = 16
-  channels) and FiLM of every ResNet block from Zero123's 4-d camera vector
-  (``class_embed_type="projection"``);
+  :mod:`gen2sm.backbones.pathways`. The **shipped** model (``SHIPPED_PATHWAYS``) has Plücker ray maps
+  and the depth splat — the condition forward-splatted into the target camera with the depth of its
+  own small depth network (``depth/``), plus visibility and source coordinates — concatenated to the
+  input (``[x_t (3), condition (3), rays (6), splat (6)]`` = 18 channels), and FiLM of every ResNet
+  block from Zero123's 4-d camera vector (``class_embed_type="projection"``). The default of
+  :func:`build_tiny_unet` and of the from-scratch recipe ``configs/train/zero123_tiny.yaml`` is the
+  earlier input with the proxy-sphere warp instead of the splat (``TINY_PROVENANCE``, 16 channels),
+  which needs no depth network;
 * **schedule**: Stable Diffusion's scaled-linear betas rescaled to zero terminal SNR
   (diffusers ``rescale_betas_zero_snr=True``), **v-prediction**; DDIM sampling with "trailing"
   timesteps. ``t = 400`` (the score's timestep) has ``ᾱ ≈ 0.39`` here against 0.42 for Zero123.
@@ -31,13 +35,14 @@ from typing import Any
 
 import torch
 
-from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, WARP_CHANNELS
+from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, WARP_CHANNELS, check_pathways, input_channels
 from gen2sm.diffusion import ddim_scheduler
 
 __all__ = [
     "TINY_UNET_CONFIG",
     "TINY_SCHEDULER_CONFIG",
     "TINY_PROVENANCE",
+    "SHIPPED_PATHWAYS",
     "build_tiny_unet",
     "tiny_scheduler",
     "save_tiny",
@@ -45,7 +50,8 @@ __all__ = [
     "load_tiny",
 ]
 
-#: the UNet of the shipped model (diffusers ``UNet2DConditionModel`` keyword arguments)
+#: the UNet of gen2sm's small models (diffusers ``UNet2DConditionModel`` keyword arguments); the input
+#: channels are those of the default pathways (:data:`TINY_PROVENANCE`), 18 for :data:`SHIPPED_PATHWAYS`
 TINY_UNET_CONFIG: dict[str, Any] = {
     "sample_size": 32,
     "in_channels": 3 + 3 + RAY_CHANNELS + WARP_CHANNELS,
@@ -77,7 +83,10 @@ TINY_SCHEDULER_CONFIG: dict[str, Any] = {
     "steps_offset": 0,
 }
 
-#: what ``gen2sm.json`` of a tiny-model folder declares
+#: the pathways of the model the package ships (its ``gen2sm.json`` declares them; it has a ``depth/`` network)
+SHIPPED_PATHWAYS: tuple[str, ...] = ("camera_rays", "camera_splat", "camera_film")
+
+#: what ``gen2sm.json`` of a tiny-model folder declares by default (a folder's own ``pathways`` win)
 TINY_PROVENANCE: dict[str, Any] = {
     "architecture": "zero123_tiny",
     "latent": "pixel",
@@ -89,11 +98,18 @@ TINY_PROVENANCE: dict[str, Any] = {
 }
 
 
-def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, **overrides: Any) -> Any:
-    """A seeded, randomly initialised tiny UNet (:data:`TINY_UNET_CONFIG` updated by ``overrides``)."""
+def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, pathways: Any = None, **overrides: Any) -> Any:
+    """A seeded, randomly initialised tiny UNet (:data:`TINY_UNET_CONFIG` updated by ``overrides``).
+
+    ``pathways`` (default: the shipped model's) sets the input channels
+    (:func:`gen2sm.backbones.pathways.input_channels`) unless ``in_channels`` is overridden.
+    """
     from diffusers import UNet2DConditionModel
 
-    cfg = {**TINY_UNET_CONFIG, **overrides}
+    cfg = {**TINY_UNET_CONFIG}
+    if pathways is not None:
+        cfg["in_channels"] = input_channels(int(cfg["out_channels"]), check_pathways(pathways))
+    cfg.update(overrides)
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         unet = UNet2DConditionModel(**cfg)
@@ -105,8 +121,9 @@ def tiny_scheduler(config: dict[str, Any] | None = None) -> Any:
     return ddim_scheduler(TINY_SCHEDULER_CONFIG if config is None else config)
 
 
-def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None) -> Path:
-    """Write a tiny-model folder (``unet/``, ``scheduler/``, ``gen2sm.json``) that the loader reads.
+def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None,
+              depth_net: Any = None) -> Path:
+    """Write a tiny-model folder (``unet/``, ``scheduler/``, ``gen2sm.json``, ``depth/``) that the loader reads.
 
     Args:
         folder: output folder (created).
@@ -114,6 +131,8 @@ def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None 
         info: extra provenance merged into ``gen2sm.json`` (steps, data, measured gap, ...).
         dtype: storage dtype of the weights (e.g. ``torch.float16`` to halve the size); the loader
             casts to the dtype it is asked for.
+        depth_net: the depth network of a ``camera_splat`` model (written to ``depth/`` in float32;
+            declare the pathways in ``info``).
     """
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
@@ -127,6 +146,8 @@ def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None 
     (root / "scheduler" / "scheduler_config.json").write_text(
         json.dumps({"_class_name": "DDIMScheduler", **TINY_SCHEDULER_CONFIG}, indent=1)
     )
+    if depth_net is not None:
+        depth_net.save(root / "depth", {"role": "camera_splat depth network of this model"})
     (root / "gen2sm.json").write_text(json.dumps({**TINY_PROVENANCE, **(info or {})}, indent=1))
     return root
 

@@ -16,7 +16,11 @@ with :math:`\omega` the azimuth rotations of the wrong candidates (45…315°):
   to the origin (:func:`gen2sm.backbones.splat.forward_splat`): geometry without depth;
 * ``splat`` — forward-splatted with the **true** depth of the render;
 * ``splat_pred`` — forward-splatted with the depth a :class:`gen2sm.backbones.depth.DepthNet`
-  predicts from the condition image (learned, but trained on depth only).
+  predicts from the condition image (learned, but trained on depth only);
+* ``camera_splat`` — what the ``camera_splat`` pathway gives a model: the predicted depth splatted
+  between the *nominal* cameras of the viewpoint delta (:func:`gen2sm.backbones.pathways.depth_splat`;
+  no intrinsics, the object's pixels found from the image), so it also pays for the framing that a
+  Zero123 delta does not carry.
 
 Cameras: every prepared view is the render's camera turned to look at the object (the look-at warp,
 :func:`gen2sm.images.look_at_homography`), at the model size; a candidate rotated by ``ω`` is the true
@@ -39,8 +43,8 @@ from gen2sm.eval.diagnose import DEFAULT_ROTATIONS, bank_sensitivity, ordered_pa
 __all__ = ["PreparedView", "PREDICTORS", "prepare_view", "render_prepared", "predict_x0", "ceilings", "rank1_rate",
            "pairs_of", "model_sensitivity"]
 
-#: the non-learned predictors (module docstring); ``splat_pred`` needs a depth network
-PREDICTORS = ("copy", "sphere", "plane", "splat", "splat_pred")
+#: the non-learned predictors (module docstring); ``splat_pred`` and ``camera_splat`` need a depth network
+PREDICTORS = ("copy", "sphere", "plane", "splat", "splat_pred", "camera_splat")
 
 
 @dataclasses.dataclass
@@ -144,6 +148,16 @@ def predict_x0(name: str, cond: PreparedView, target_pose: torch.Tensor, d_eleva
         warped, _ = sphere_warp(x, torch.tensor([np.radians(d_elevation)]), torch.tensor([np.radians(d_azimuth)]), torch.zeros(1),
                                 cond_elevation=torch.tensor([np.radians(cond.elevation)]))
         return warped[0]
+    if name == "camera_splat":
+        from gen2sm.backbones.pathways import depth_splat
+
+        if depth_net is None:
+            raise ValueError("the camera_splat predictor needs a depth network (depth_net=, or --depth-net FOLDER)")
+        with torch.no_grad():
+            pred = depth_net(cond.image[None])
+            maps = depth_splat(x, pred, torch.tensor([np.radians(d_elevation)]), torch.tensor([np.radians(d_azimuth)]),
+                               torch.zeros(1), cond_elevation=torch.tensor([np.radians(cond.elevation)]))
+        return maps[0, :3]
     if name in ("plane", "splat", "splat_pred"):
         depth = cond.depth
         if name == "splat_pred":

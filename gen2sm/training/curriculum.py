@@ -29,9 +29,9 @@ class Curriculum(L.Callback):
 
     def __init__(self, cfg: Any, banks: dict[str, Any], sampler: Any, n_core: int, run_dir: Path) -> None:
         self.cfg, self.banks, self.sampler, self.n_core, self.run_dir = cfg, banks, sampler, n_core, run_dir
-        self.stage = 1
-        self.history: list[dict] = []
         c = cfg.curriculum
+        self.stage = int(c.get("start_stage", 1))  # 2: a warm-started model goes straight to the wide set
+        self.history: list[dict] = []
         self.pairs = {
             "core_heldout": bank_pairs(banks["core_heldout"], int(c.diagnose_pairs), seed=0),
             "heldout_objects": bank_pairs(banks["heldout_objects"], int(c.diagnose_pairs), seed=1),
@@ -94,9 +94,10 @@ class Curriculum(L.Callback):
             "diagnostics": self.history[-1] if self.history else None,
             # where the score should read this model: its highest diagnosed rank-1 (presets read it)
             "score_timestep_range": best_timestep_range(self.history[-1]) if self.history else None,
+            "pathways": list(module.pathways),
             **(extra or {}),
         }
-        save_tiny(folder, module.ema, info, dtype=torch.float16)
+        save_tiny(folder, module.ema, info, dtype=torch.float16, depth_net=module.depth_ema)
 
     def on_train_batch_end(self, trainer: Any, module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         step = int(trainer.global_step)
@@ -111,6 +112,10 @@ class Curriculum(L.Callback):
         with open(self.run_dir / "diagnostics.jsonl", "a") as f:
             f.write(json.dumps(d) + "\n")
         print(f"[step {step}] stage {self.stage}: gap@400 " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in gaps.items()), flush=True)
+        if "heldout_objects" in d:
+            h = d["heldout_objects"]
+            print(f"[step {step}] held-out objects: " + ", ".join(
+                f"t{t} gap {100 * g:.1f}% rank-1 {r:.2f}" for t, g, r in zip(h["timesteps"], h["gap"], h["rank1"])), flush=True)
         self._samples(module, step)
         self._export(module, self.run_dir / "model")
         if self.stage == 1 and step >= int(c.stage1_min_steps) and (gap_core >= float(c.target_gap) or step >= int(c.stage1_max_steps)):

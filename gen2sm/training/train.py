@@ -114,6 +114,8 @@ def main(config: str | os.PathLike, overrides: list[str] | None = None) -> Path:
         weight_decay=float(o.weight_decay), ema_decay=float(o.ema_decay), p_uncond=float(d.p_uncond),
         t_focus=tuple(d.t_focus), focus_fraction=float(d.focus_fraction), seed=int(cfg.seed),
         init_from=str(cfg.init_from) if cfg.get("init_from") else None,
+        pathways=tuple(cfg.pathways) if cfg.get("pathways") else None,
+        depth_net=str(cfg.depth_net) if cfg.get("depth_net") else None, depth_lr=float(o.get("depth_lr", 1e-4)),
     )
     curriculum = Curriculum(cfg, banks, sampler, len(banks["core"].objects), run_dir)
     t = cfg.trainer

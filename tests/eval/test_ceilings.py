@@ -68,3 +68,30 @@ def test_the_diagnose_command_prints_the_ceilings(tmp_path, capsys):
     assert main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--predictor", "copy"]) == 0
     assert "copy" in capsys.readouterr().out
     assert np.isfinite(out["rows"]["splat"]["gap"])
+
+
+def test_the_camera_splat_predictor_is_the_pathway_and_reads_the_models_depth_network(tmp_path, capsys):
+    from gen2sm.backbones.depth import DepthNet
+    from gen2sm.backbones.pathways import depth_splat
+    from gen2sm.backbones.zero123_tiny import build_tiny_unet, save_tiny
+    from gen2sm.cli import main
+    from gen2sm.eval.ceilings import predict_x0
+
+    views = render_prepared(["procedural:100000"], 2, seed=123, size=16)
+    with pytest.raises(ValueError, match="depth network"):
+        ceilings(views, pairs_of(views), ["camera_splat"])
+    net = DepthNet((8, 8, 8))
+    cond, tgt = views
+    pred = predict_x0("camera_splat", cond, tgt.pose, tgt.elevation - cond.elevation, tgt.azimuth - cond.azimuth, net)
+    x = 2.0 * cond.image[None] - 1.0
+    rad = lambda d: torch.tensor([np.radians(d)], dtype=torch.float32)  # noqa: E731
+    want = depth_splat(x, net(cond.image[None]), rad(tgt.elevation - cond.elevation), rad(tgt.azimuth - cond.azimuth),
+                       torch.zeros(1), cond_elevation=rad(cond.elevation))[0, :3]
+    torch.testing.assert_close(pred, want.detach())
+    splat = ("camera_rays", "camera_splat", "camera_film")
+    from _tiny import SMALL
+
+    folder = save_tiny(tmp_path / "m", build_tiny_unet(0, pathways=splat, **SMALL), {"pathways": list(splat)}, depth_net=net)
+    assert main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--predictor", "camera_splat", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert np.isfinite(out["rows"]["camera_splat"]["gap"]) and out["rows"]["camera_splat"]["pairs"] == 2

@@ -94,3 +94,24 @@ def test_loss_curve_reads_every_session(tmp_path):
         (d / "metrics.csv").write_text("epoch,step,train/loss\n" + "".join(f"0,{s},{x}\n" for s, x in rows))
     assert _read_metrics(tmp_path) == ([9, 19, 29], [0.5, 0.4, 0.3])
     assert loss_curve(tmp_path, tmp_path / "c.png").is_file()
+
+
+@pytest.mark.slow
+def test_splat_training_warm_starts_and_ships_its_depth_network(tmp_path):
+    from _tiny import tiny_folder
+
+    from gen2sm.backbones.depth import DepthNet
+
+    source = tiny_folder(tmp_path)  # rays + warp + film, the small fixture's body
+    depth = DepthNet((8, 8, 8)).save(tmp_path / "depth")
+    out = main("configs/train/zero123_tiny_splat.yaml",
+               [*_overrides(tmp_path, 4), f"init_from={source}", f"depth_net={depth}", "curriculum.timesteps=[400,600]"])
+    info = json.loads((out / "gen2sm.json").read_text())
+    assert info["pathways"] == ["camera_rays", "camera_splat", "camera_film"] and (out / "depth" / "model.safetensors").is_file()
+    diag = [json.loads(line) for line in (tmp_path / "run" / "diagnostics.jsonl").read_text().splitlines()]
+    assert all(d["stage"] == 2 for d in diag)  # start_stage 2: straight to the wide set
+    model = load_tiny(out)
+    assert isinstance(model.depth_net, DepthNet) and model.unet.config.in_channels == 18
+    # the depth network was trained end to end: it moved away from its start
+    start = DepthNet.from_pretrained(depth)
+    assert any(not torch.equal(a, b) for a, b in zip(start.state_dict().values(), model.depth_net.state_dict().values()))

@@ -1,0 +1,122 @@
+r"""One entry point for every posed dataset: :func:`read_dataset` and :func:`dataset_pairs`.
+
+``kind`` (default ``"auto"``, decided from the tree):
+
+* ``"gso"`` — E2VG's GSO renders (``GSO_<name>/`` folders; :func:`gen2sm.data.e2vg.read_gso`);
+* ``"navi"`` — NAVI v1.0 (``<object>/<scene>/annotations.json``; :func:`gen2sm.data.e2vg.read_navi`);
+* ``"folder"`` — gen2sm's folder format or a COLMAP text model (:mod:`gen2sm.data.folder`): the
+  path is one object folder (``poses.json`` or ``sparse/``) or a folder of such object folders.
+
+Pairs are sampled per object as E2VG does (:func:`gen2sm.data.pose_pairs.sample_pairs`: seeded, at
+most 20 per object, from the dataset's reference view) and serialise to JSON lines
+(:func:`pair_to_dict`, :func:`pair_from_dict`; ``gen2sm pairs`` writes them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gen2sm.data.pose_pairs import ObjectViews, PosePair, sample_pairs
+
+__all__ = ["KINDS", "detect_kind", "read_dataset", "dataset_pairs", "pair_to_dict", "pair_from_dict", "load_views"]
+
+KINDS = ("gso", "navi", "folder")
+
+
+def _is_object_folder(p: Path) -> bool:
+    return (p / "poses.json").is_file() or (p / "sparse" / "images.txt").is_file()
+
+
+def detect_kind(root: str | Path) -> str:
+    """The dataset kind of a tree (module docstring).
+
+    Raises:
+        ValueError: the path does not exist or matches no layout.
+    """
+    base = Path(root)
+    if not base.is_dir():
+        raise ValueError(f"dataset {base} does not exist")
+    if _is_object_folder(base) or any(_is_object_folder(d) for d in base.iterdir() if d.is_dir()):
+        return "folder"
+    if any(d.is_dir() and d.name.startswith("GSO_") for d in base.iterdir()):
+        return "gso"
+    if any(base.glob("*/*/annotations.json")):
+        return "navi"
+    raise ValueError(f"{base} is not a GSO, NAVI or folder-format dataset (see gen2sm.data.datasets)")
+
+
+def read_dataset(root: str | Path, kind: str = "auto", objects: list[str] | None = None) -> list[ObjectViews]:
+    """Every object of a dataset (``objects``: a subset by name, where the reader supports it)."""
+    from gen2sm.data.e2vg import read_gso, read_navi
+    from gen2sm.data.folder import read_folder
+
+    if kind not in (*KINDS, "auto"):
+        raise ValueError(f"unknown dataset kind {kind!r}; known: {['auto', *KINDS]}")
+    kind = detect_kind(root) if kind == "auto" else kind
+    if kind == "gso":
+        return read_gso(root, objects)
+    if kind == "navi":
+        return read_navi(root, objects)
+    base = Path(root)
+    folders = [base] if _is_object_folder(base) else sorted(d for d in base.iterdir() if d.is_dir() and _is_object_folder(d))
+    if objects is not None:
+        folders = [f for f in folders if f.name in set(objects)]
+    if not folders:
+        raise ValueError(f"{base}: no object folder (poses.json or sparse/images.txt)")
+    return [read_folder(f) for f in folders]
+
+
+def dataset_pairs(root: str | Path, kind: str = "auto", max_pairs: int = 20, seed: int = 0,
+                  objects: list[str] | None = None, include_self: bool = True) -> list[PosePair]:
+    """E2VG-style pairs of every object of a dataset, object by object."""
+    return [p for obj in read_dataset(root, kind, objects) for p in sample_pairs(obj, None, max_pairs, seed, include_self)]
+
+
+def pair_to_dict(pair: PosePair) -> dict[str, Any]:
+    """A JSON-serialisable dict of a pair (paths as strings, matrices as nested lists)."""
+    def mat(a):
+        return None if a is None else np.asarray(a, dtype=np.float64).tolist()
+
+    return {
+        "object": pair.object, "reference": str(pair.reference), "query": str(pair.query),
+        "reference_index": pair.reference_index, "query_index": pair.query_index, "rotation": mat(pair.rotation),
+        "reference_K": mat(pair.reference_K), "query_K": mat(pair.query_K),
+        "reference_mask": None if pair.reference_mask is None else str(pair.reference_mask),
+        "query_mask": None if pair.query_mask is None else str(pair.query_mask),
+        "reference_elevation": pair.reference_elevation, "query_elevation": pair.query_elevation,
+        "viewpoint_change": pair.viewpoint_change,
+    }
+
+
+def pair_from_dict(d: dict[str, Any]) -> PosePair:
+    """The inverse of :func:`pair_to_dict` (``viewpoint_change`` is recomputed, not read)."""
+    def mat(a):
+        return None if a is None else np.asarray(a, dtype=np.float64)
+
+    return PosePair(
+        object=str(d["object"]), reference=Path(d["reference"]), query=Path(d["query"]),
+        reference_index=int(d["reference_index"]), query_index=int(d["query_index"]), rotation=mat(d["rotation"]),
+        reference_K=mat(d.get("reference_K")), query_K=mat(d.get("query_K")),
+        reference_mask=None if d.get("reference_mask") is None else Path(d["reference_mask"]),
+        query_mask=None if d.get("query_mask") is None else Path(d["query_mask"]),
+        reference_elevation=d.get("reference_elevation"), query_elevation=d.get("query_elevation"),
+    )
+
+
+def load_views(pair: PosePair, known_elevations: bool = True) -> tuple[Any, Any]:
+    """The pair's reference and query as :class:`gen2sm.images.View` s (masks, K, and the elevations if known and wanted).
+
+    The elevation passed for each view is its ground truth when the dataset knows it and
+    ``known_elevations``; otherwise none is set (an elevation estimator must supply it).
+    """
+    from gen2sm.images import load_view
+
+    def one(path, mask, K, elevation):
+        return load_view(path, mask=None if mask is None else str(mask), K=K,
+                         elevation=elevation if known_elevations else None)
+
+    return (one(pair.reference, pair.reference_mask, pair.reference_K, pair.reference_elevation),
+            one(pair.query, pair.query_mask, pair.query_K, pair.query_elevation))
