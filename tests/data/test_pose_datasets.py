@@ -48,12 +48,6 @@ def test_gso_reader_poses_elevations_and_pairs(tmp_path):
     p = next(p for p in pairs if p.query_index == 1)
     want = geometry.viewpoint_to_rotation(10.0, 90.0).numpy() @ geometry.viewpoint_to_rotation(30.0, 0.0).numpy().T
     np.testing.assert_allclose(p.rotation, want, atol=1e-9)
-    from gen2sm.data.datasets import load_views
-
-    ref_view, query_view = load_views(p)
-    truth = np.asarray(query_view.meta["pose"])[:3, :3] @ np.asarray(ref_view.meta["pose"])[:3, :3].T
-    np.testing.assert_allclose(truth, p.rotation, atol=1e-9)
-    assert ref_view.elevation is not None and load_views(p, known_elevations=False)[0].elevation is None
     assert p.reference_elevation == pytest.approx(30.0) and p.query_elevation == pytest.approx(10.0)
     assert p.viewpoint_change == pytest.approx(float(geometry.rotation_error(want, np.eye(3))))
     assert all(q.query_index != 0 for q in sample_pairs(obj, reference=0, include_self=False))
@@ -237,3 +231,9 @@ def test_the_renderer_as_a_dataset(tmp_path):
     ref = load_view(p.reference).meta["viewpoint"]
     want = geometry.viewpoint_to_rotation(el, az).numpy() @ geometry.viewpoint_to_rotation(ref["elevation"], ref["azimuth"]).numpy().T
     np.testing.assert_allclose(p.rotation, want, atol=1e-9)
+    from gen2sm.data.datasets import load_views
+
+    ref_view, query_view = load_views(p)
+    truth = np.asarray(query_view.meta["pose"])[:3, :3] @ np.asarray(ref_view.meta["pose"])[:3, :3].T
+    np.testing.assert_allclose(truth, p.rotation, atol=1e-9)
+    assert ref_view.elevation is not None and load_views(p, known_elevations=False)[0].elevation is None
