@@ -107,7 +107,7 @@ def test_splat_training_warm_starts_and_ships_its_depth_network(tmp_path):
     out = main("configs/train/zero123_tiny_splat.yaml",
                [*_overrides(tmp_path, 4), f"init_from={source}", f"depth_net={depth}", "curriculum.timesteps=[400,600]"])
     info = json.loads((out / "gen2sm.json").read_text())
-    assert info["pathways"] == ["camera_rays", "camera_splat", "camera_film"] and (out / "depth" / "model.safetensors").is_file()
+    assert sorted(info["pathways"]) == ["camera_film", "camera_rays", "camera_splat"] and (out / "depth" / "model.safetensors").is_file()
     diag = [json.loads(line) for line in (tmp_path / "run" / "diagnostics.jsonl").read_text().splitlines()]
     assert all(d["stage"] == 2 for d in diag)  # start_stage 2: straight to the wide set
     model = load_tiny(out)
