@@ -168,6 +168,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from gen2sm.demo import run_demo
+
+    run_demo(args.out, progress=not args.quiet)
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from gen2sm.eval.report import write_report
 
@@ -315,29 +322,11 @@ def _run(argv: Sequence[str] | None) -> int:
 
         train_main(args.config, extra)
         return 0
-    if args.command == "train-depth":
+    handlers = {"train-depth": _train_depth, "diagnose": _diagnose, "report": _report, "pairs": _pairs, "demo": _demo}
+    if args.command in handlers:  # the commands that take no KEY=VALUE overrides
         if extra:
-            raise ValueError(f"train-depth takes no overrides, got {extra}")
-        return _train_depth(args)
-    if args.command == "diagnose":
-        if extra:
-            raise ValueError(f"diagnose takes no overrides, got {extra}")
-        return _diagnose(args)
-    if args.command == "report":
-        if extra:
-            raise ValueError(f"report takes no overrides, got {extra}")
-        return _report(args)
-    if args.command == "pairs":
-        if extra:
-            raise ValueError(f"pairs takes no overrides, got {extra}")
-        return _pairs(args)
-    if args.command == "demo":
-        if extra:
-            raise ValueError(f"demo takes no overrides, got {extra}")
-        from gen2sm.demo import run_demo
-
-        run_demo(args.out, progress=not args.quiet)
-        return 0
+            raise ValueError(f"{args.command} takes no overrides, got {extra}")
+        return handlers[args.command](args)
     est = _estimator(args)
     if args.command == "prepare":
         state = _reference(est, args)

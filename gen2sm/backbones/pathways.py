@@ -127,14 +127,9 @@ def _target_rays(de: torch.Tensor, da: torch.Tensor, dr: torch.Tensor, ec: torch
     c = torch.arange(size, device=dev, dtype=torch.float32) + 0.5 - 0.5 * size
     v, u = torch.meshgrid(c, c, indexing="ij")
     pix = torch.stack([u / f, v / f, torch.ones_like(u)], dim=-1).reshape(-1, 3)  # (P, 3) camera rays
-    zeros = torch.zeros_like(de)
-    el_c, el_t = torch.rad2deg(ec), torch.rad2deg(ec + de)
-    R_c = geometry.viewpoint_to_rotation(el_c, zeros).float()  # (B, 3, 3)
-    R_t = geometry.viewpoint_to_rotation(el_t, torch.rad2deg(da)).float()
-    C_t = geometry.camera_center(el_t, torch.rad2deg(da), RAY_RADIUS + dr).float()  # (B, 3)
-    t_c = torch.stack([zeros, zeros, torch.full_like(zeros, RAY_RADIUS)], dim=-1)
-    origin = torch.einsum("bij,bj->bi", R_c, C_t) + t_c  # target centre in condition-camera coordinates
-    rot = R_c @ R_t.transpose(-1, -2)  # target-camera → condition-camera
+    R, t = nominal_relative_pose(de, da, dr, ec)  # condition camera -> target camera
+    origin = -torch.einsum("bji,bj->bi", R, t)  # target centre in condition-camera coordinates
+    rot = R.transpose(-1, -2)  # target-camera -> condition-camera
     d = torch.einsum("bij,pj->bpi", rot, pix)
     return origin, d / d.norm(dim=-1, keepdim=True)
 
