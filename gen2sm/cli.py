@@ -8,6 +8,8 @@
     gen2sm train CONFIG [KEY=VALUE ...]
     gen2sm diagnose [MODEL] [--first-seed S] [--objects N] [--views V] [--json]
     gen2sm demo [--out DIR]
+    gen2sm elevation IMAGE [--mask PATH] [--config NAME] [KEY=VALUE ...] [--json]
+    gen2sm eval DATASET --out RESULTS.jsonl [--config NAME] [KEY=VALUE ...] [--devices N ...]
 
 ``REF`` of ``estimate`` is a reference image or a folder written by ``prepare`` (its intermediate
 views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
@@ -132,6 +134,20 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a depth-network folder (gen2sm train-depth) for the splat_pred and camera_splat predictors (default: the model's own depth/ sub-folder when it has one)")
     diag.add_argument("--json", action="store_true", help="print the result as JSON")
 
+    elev = sub.add_parser(
+        "elevation",
+        usage="gen2sm elevation [options] IMAGE [KEY=VALUE ...]",
+        help="estimate the camera elevation of one image (One-2-3-45 by default)",
+        description="Estimate the elevation of the camera of one image of an object with the configured elevation "
+        "estimator (elevation=one2345 unless an elevation= override names another), with the same configuration "
+        "overrides as 'estimate', e.g. backbone=oracle backbone.mesh=duck elevation.repeats=1.",
+    )
+    elev.add_argument("image", metavar="IMAGE", help="the image")
+    elev.add_argument("--mask", default=None, metavar="PATH", help="object mask (default: alpha or non-white)")
+    elev.add_argument("--json", action="store_true", help='print {"elevation": degrees, ...} as JSON')
+    elev.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
+    elev.add_argument("--quiet", action="store_true", help="no progress bars")
+
     demo = sub.add_parser(
         "demo",
         help="run the whole pipeline with the shipped model on the shipped example pair",
@@ -140,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default="gen2sm_demo", metavar="DIR", help="folder for the figure and the result (default gen2sm_demo)")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.add_argument("--unknown-elevations", action="store_true",
+                      help="nobody knows an elevation: estimate both with elevation=one2345 (default: the true ones)")
 
     pairs = sub.add_parser(
         "pairs",
@@ -155,6 +173,32 @@ def build_parser() -> argparse.ArgumentParser:
     pairs.add_argument("--no-self", action="store_true", help="drop a self-pair (reference = query) that E2VG's sampling keeps")
     pairs.add_argument("--out", default=None, metavar="FILE", help="write the JSON lines here (default: standard output)")
 
+    ev = sub.add_parser(
+        "eval",
+        usage="gen2sm eval [options] DATASET --out RESULTS.jsonl [KEY=VALUE ...]",
+        help="evaluate on a posed dataset (resumable; one or many devices through Lightning Fabric)",
+        description="Estimate every pair of a dataset (GSO, NAVI or folder format, pairs sampled as E2VG does; or a "
+        "'gen2sm pairs' file) and write one JSON line per pair as soon as it is done. Rerunning the same command "
+        "resumes: finished pairs are skipped, none is written twice. Pairs are sharded by reference over the "
+        "processes (see gen2sm.eval.runner).",
+    )
+    ev.add_argument("dataset", help="dataset root, one object folder, or a pairs file (.jsonl) from 'gen2sm pairs'")
+    ev.add_argument("--out", required=True, metavar="FILE", help="results file (.jsonl), created or completed")
+    ev.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
+    ev.add_argument("--kind", default="auto", choices=("auto", "gso", "navi", "folder"), help="layout (default: detected)")
+    ev.add_argument("--max-pairs", type=int, default=20, help="pairs per object (default 20, as E2VG)")
+    ev.add_argument("--seed", type=int, default=0, help="the pair shuffle's seed (default 0, as E2VG)")
+    ev.add_argument("--no-self", action="store_true", help="drop a self-pair (reference = query)")
+    ev.add_argument("--unknown-elevations", action="store_true",
+                    help="give the views no elevation even where the dataset knows it (use with elevation=one2345)")
+    ev.add_argument("--limit", type=int, default=None, help="only the first N pairs")
+    ev.add_argument("--name", default=None, help="row name in reports (default: the results file's stem)")
+    ev.add_argument("--accelerator", default="cpu", help="Lightning Fabric accelerator: cpu, gpu, auto (default cpu)")
+    ev.add_argument("--devices", default="1", help="processes/devices per node (default 1)")
+    ev.add_argument("--num-nodes", type=int, default=1, help="nodes (default 1)")
+    ev.add_argument("--strategy", default="auto", help="Lightning Fabric strategy (default auto: DDP when several)")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+
     report = sub.add_parser(
         "report",
         help="the paper's Tables 1-2 and plots from evaluation results (JSON lines)",
@@ -168,10 +212,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _elevation(args: argparse.Namespace) -> int:
+    from gen2sm.images import load_view
+
+    if not any(o.split("=", 1)[0].lstrip("+~") == "elevation" for o in args.overrides):
+        args.overrides = ["elevation=one2345", *args.overrides]
+    est = _estimator(args)
+    if not est.elevation.estimates:
+        raise ValueError(f"elevation={est.elevation.name} estimates nothing; use elevation=one2345")
+    view = load_view(args.image, mask=args.mask)
+    found = est.estimate_elevation(view)
+    if args.json:
+        print(json.dumps({"image": view.name, **found.to_dict()}, indent=1))
+    else:
+        print(f"elevation {found.elevation:.1f}° ({found.method}, {found.seconds:.1f} s)")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from gen2sm.eval.runner import run_eval
+
+    devices = int(args.devices) if str(args.devices).isdigit() else args.devices
+    out = run_eval(
+        args.dataset, args.out, args.config, args.overrides, kind=args.kind, max_pairs=args.max_pairs, seed=args.seed,
+        include_self=not args.no_self, known_elevations=not args.unknown_elevations, limit=args.limit, name=args.name,
+        accelerator=args.accelerator, devices=devices, num_nodes=args.num_nodes, strategy=args.strategy,
+        progress=not args.quiet,
+    )
+    if int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0:
+        from gen2sm.eval.report import read_results
+        from gen2sm.eval.metrics import pose_metrics
+
+        _, rows = read_results(out)
+        m = pose_metrics([r["rotation_error"] for r in rows], [r["object"] for r in rows])
+        print(f"{len(rows)} pairs in {out}: acc@15 {m['acc15']:.1%}, acc@30 {m['acc30']:.1%} (per object), median {m['median']:.1f}°; "
+              f"tables: gen2sm report {out}")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     from gen2sm.demo import run_demo
 
-    run_demo(args.out, progress=not args.quiet)
+    run_demo(args.out, progress=not args.quiet, unknown_elevations=args.unknown_elevations)
     return 0
 
 
@@ -327,6 +409,10 @@ def _run(argv: Sequence[str] | None) -> int:
         if extra:
             raise ValueError(f"{args.command} takes no overrides, got {extra}")
         return handlers[args.command](args)
+    if args.command == "elevation":
+        return _elevation(args)
+    if args.command == "eval":
+        return _eval(args)
     est = _estimator(args)
     if args.command == "prepare":
         state = _reference(est, args)

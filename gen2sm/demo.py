@@ -113,8 +113,13 @@ def trivial_baselines(
     }
 
 
-def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, overrides: list[str] | None = None) -> dict:
-    """Run the demo (module docstring); returns the result dict also written to ``out/result.json``."""
+def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, overrides: list[str] | None = None,
+             unknown_elevations: bool = False) -> dict:
+    """Run the demo (module docstring); returns the result dict also written to ``out/result.json``.
+
+    With ``unknown_elevations`` nobody knows an elevation: both come from ``elevation=one2345``
+    (with the shipped model's own generations), and the result records them.
+    """
     from gen2sm import geometry
     from gen2sm.estimator import Gen2SM
     from gen2sm.images import load_view
@@ -126,10 +131,14 @@ def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, over
         raise ValueError(f"the demo images are missing from {assets}; reinstall gen2sm")
     reference = load_view(assets / "reference.png")
     query = load_view(assets / "query.png")
-    query = query.with_elevation(query.meta["looked_at_viewpoint"]["elevation"])  # the grid's starting elevation
-    ref_el = reference.meta["looked_at_viewpoint"]["elevation"]
-    est = Gen2SM.from_config("demo", [f"progress={bool(progress)}", *(overrides or [])])
-    state = est.prepare_reference(reference, elevation=ref_el)
+    if unknown_elevations:
+        est = Gen2SM.from_config("demo", [f"progress={bool(progress)}", "elevation=one2345", *(overrides or [])])
+        state = est.prepare_reference(reference)  # the elevation estimated
+    else:
+        query = query.with_elevation(query.meta["looked_at_viewpoint"]["elevation"])  # the grid's starting elevation
+        ref_el = reference.meta["looked_at_viewpoint"]["elevation"]
+        est = Gen2SM.from_config("demo", [f"progress={bool(progress)}", *(overrides or [])])
+        state = est.prepare_reference(reference, elevation=ref_el)
     pose = est.estimate(state, query)
     truth = _truth(reference, query)
     error = float(geometry.rotation_error(pose.rotation, truth))
@@ -142,8 +151,14 @@ def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, over
         "estimate": {"elevation": pose.elevation, "azimuth": pose.azimuth},
         "truth": {"elevation": float(q_true["elevation"]), "azimuth": true_az},
         "rotation_error_deg": error, "rows": pose.rows, "seconds": round(estimate_seconds, 1),
-        "baselines": baselines,
+        "baselines": baselines, "unknown_elevations": bool(unknown_elevations),
+        "elevations": {"reference": {"used": state.elevation, "true": float(reference.meta["looked_at_viewpoint"]["elevation"]),
+                                     "method": (state.info.get("elevation") or {}).get("method", "view")},
+                       "query_start": pose.initial_elevation},
     }
+    if unknown_elevations:
+        print(f"elevations estimated (one2345): reference {state.elevation:.1f}° (true "
+              f"{result['elevations']['reference']['true']:.1f}°), query start {pose.initial_elevation:.1f}°")
     print(f"query viewpoint estimate: elevation {pose.elevation:6.1f}°, azimuth {pose.azimuth:6.1f}° (relative to the reference)")
     print(f"truth:                    elevation {q_true['elevation']:6.1f}°, azimuth {true_az:6.1f}°")
     print(f"rotation error {error:.1f}° ({pose.rows} denoiser rows, {estimate_seconds:.0f} s)")

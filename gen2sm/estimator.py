@@ -10,10 +10,13 @@ Typical use::
     pose = est.estimate(ref, load_view("query.png"))
     pose.elevation, pose.azimuth, pose.rotation                         # degrees, degrees, (3, 3)
 
-The query's initial elevation (the centre of the official coarse elevation round) is the query
-view's known elevation if it has one (``load_view(..., elevation=...)``); the official code
-initialises it from an E2VG estimate, the paper from One-2-3-45. Without one, the grid scans a
-fixed set of elevations instead (:class:`gen2sm.search.GridSearch`).
+**Elevations.** A view's known elevation (``load_view(..., elevation=...)``) is always used. An
+unknown one comes from the estimator's elevation estimator (``elevation=`` config group,
+:mod:`gen2sm.elevation`): with ``given`` (the default) a reference without an elevation is an
+error and a query without one makes the grid scan a fixed set of elevations
+(:class:`gen2sm.search.GridSearch`); with ``one2345`` both are estimated by the One-2-3-45
+procedure, the query's as the centre of the official coarse elevation round. (The paper
+initialises the query from One-2-3-45 too; the official code takes it from an E2VG estimate.)
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from tqdm.auto import tqdm
 from gen2sm import geometry
 from gen2sm._checks import check_elevation
 from gen2sm.backbones.base import NovelViewBackbone
+from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
+from gen2sm.elevation.given import GivenElevation
 from gen2sm.images import View, load_view
 from gen2sm.scores.base import Score
 from gen2sm.scores.state import ReferenceState
@@ -54,6 +59,10 @@ class PoseEstimate:
         rows: denoiser rows spent on this query.
         seconds: wall-clock time of the estimate.
         d_radius: refined radius delta (a nuisance parameter).
+        initial_elevation: the query elevation the search started from (given or estimated), or
+            ``None`` (the grid's fixed scan).
+        elevations: how each elevation was had: ``{"reference": {...}, "query": {...}}`` with the
+            :class:`gen2sm.elevation.ElevationEstimate` fields (``method`` ``"view"`` when the view carried it).
     """
 
     elevation: float
@@ -65,6 +74,8 @@ class PoseEstimate:
     rows: int
     seconds: float
     d_radius: float = 0.0
+    initial_elevation: float | None = None
+    elevations: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self, trace: bool = False) -> dict[str, Any]:
         """JSON-serialisable form (the trace only if asked)."""
@@ -78,6 +89,8 @@ class PoseEstimate:
             "seconds": self.seconds,
             "evaluations": len(self.trace),
             "d_radius": self.d_radius,
+            "initial_elevation": self.initial_elevation,
+            "elevations": self.elevations,
         }
         if trace:
             out["trace"] = [e.to_dict() for e in self.trace]
@@ -94,6 +107,8 @@ class Gen2SM:
         bounds: allowed elevations.
         progress: show progress bars on long work.
         config: the composed configuration this estimator was built from, if any (kept for records).
+        elevation: the estimator of unknown elevations (default :class:`gen2sm.elevation.GivenElevation`:
+            none are estimated; module docstring).
     """
 
     def __init__(
@@ -104,6 +119,7 @@ class Gen2SM:
         bounds: Bounds = Bounds(),
         progress: bool = True,
         config: Any = None,
+        elevation: ElevationEstimator | None = None,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
             raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
@@ -111,8 +127,11 @@ class Gen2SM:
             raise ValueError(f"score must be a Score, got {type(score).__name__}")
         if not isinstance(search, SearchStrategy):
             raise ValueError(f"search must be a SearchStrategy, got {type(search).__name__}")
+        elevation = GivenElevation() if elevation is None else elevation
+        if not isinstance(elevation, ElevationEstimator):
+            raise ValueError(f"elevation must be an ElevationEstimator, got {type(elevation).__name__}")
         self.backbone, self.score, self.search, self.bounds = backbone, score, search, bounds
-        self.progress, self.config = bool(progress), config
+        self.progress, self.config, self.elevation = bool(progress), config, elevation
 
     @classmethod
     def from_config(
@@ -140,8 +159,36 @@ class Gen2SM:
         backbone = backbone if backbone is not None else instantiate_node(cfg, "backbone", NovelViewBackbone)
         score = instantiate_node(cfg, "score", Score)
         search = instantiate_node(cfg, "search", SearchStrategy)
+        elevation = instantiate_node(cfg, "elevation", ElevationEstimator) if cfg.get("elevation") is not None else None
         lo, hi = cfg.get("bounds", {}).get("elevation", (-90.0, 90.0))
-        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", True)), cfg)
+        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", True)), cfg, elevation)
+
+    # -- elevation ---------------------------------------------------------------------------------
+    def estimate_elevation(self, view: View | Any) -> ElevationEstimate:
+        """The elevation of a view's (looked-at) camera by this estimator's elevation estimator.
+
+        The view's own elevation is ignored here (this *is* the estimate); see the module docstring
+        for when :meth:`prepare_reference` and :meth:`estimate` call it.
+
+        Raises:
+            ValueError: the estimator cannot estimate (``given``) and the view has no elevation.
+        """
+        view = view if isinstance(view, View) else load_view(view)
+        if not self.elevation.estimates:
+            return self.elevation.estimate(self.backbone, view, progress=self.progress)
+        return self.elevation.estimate(self.backbone, view.with_elevation(None), progress=self.progress)
+
+    def _elevation_of(self, view: View, role: str) -> ElevationEstimate | None:
+        """The elevation used for ``view`` (its own, else estimated, else ``None`` for a query with ``given``)."""
+        if view.elevation is not None:
+            return ElevationEstimate(float(view.elevation), "view")
+        if not self.elevation.estimates and role == "query":
+            return None
+        if not self.elevation.estimates:
+            return self.elevation.estimate(self.backbone, view)  # a configured fixed elevation, or the error
+        found = self.elevation.estimate(self.backbone, view, progress=self.progress)
+        check_elevation(found.elevation, f"estimated {role} elevation")
+        return found
 
     # -- reference ---------------------------------------------------------------------------------
     def prepare_reference(self, view: View | Any, elevation: float | None = None) -> ReferenceState:
@@ -149,19 +196,24 @@ class Gen2SM:
 
         Args:
             view: a :class:`View`, or anything :func:`load_view` accepts.
-            elevation: reference elevation in degrees; default ``view.elevation``.
+            elevation: reference elevation in degrees; default ``view.elevation``, else the elevation
+                estimator's estimate (recorded in ``state.info["elevation"]``).
 
         Raises:
-            ValueError: the elevation is unknown or outside [-90, 90].
+            ValueError: the elevation is unknown and the estimator is ``given``, or it is outside [-90, 90].
         """
         view = view if isinstance(view, View) else load_view(view)
-        elevation = view.elevation if elevation is None else elevation
-        if elevation is None:
-            raise ValueError(
-                f"the reference elevation of {view.name} is unknown; pass its elevation in degrees (elevation= in Python, --ref-elevation on the command line)"
-            )
-        check_elevation(elevation, "reference elevation")
-        return self.score.prepare_reference(self.backbone, view, float(elevation), progress=self.progress)
+        if elevation is not None:
+            check_elevation(elevation, "reference elevation")
+            view = view.with_elevation(float(elevation))
+        try:
+            found = self._elevation_of(view, "reference")
+        except ValueError as exc:
+            raise ValueError(f"reference: {exc}") from exc
+        assert found is not None  # a reference always gets one (or the call raised)
+        state = self.score.prepare_reference(self.backbone, view, float(found.elevation), progress=self.progress)
+        state.info["elevation"] = found.to_dict()
+        return state
 
     def _state(self, reference: ReferenceState | View | str | os.PathLike) -> ReferenceState:
         if isinstance(reference, ReferenceState):
@@ -184,8 +236,10 @@ class Gen2SM:
         state = self._state(reference)
         query = query if isinstance(query, View) else load_view(query)
         start = time.perf_counter()
+        found = self._elevation_of(query, "query")
+        initial = None if found is None else float(found.elevation)
         objective = self.score.objective(self.backbone, state, query)
-        result = self.search.run(objective, Candidate(query.elevation, 0.0), self.bounds, progress=self.progress)
+        result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
         rotation = geometry.relative_rotation(
             state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect
         )
@@ -199,6 +253,9 @@ class Gen2SM:
             rows=result.rows,
             seconds=time.perf_counter() - start,
             d_radius=result.d_radius,
+            initial_elevation=initial,
+            elevations={"reference": dict(state.info.get("elevation") or {"elevation": state.elevation, "method": "view"}),
+                        "query": None if found is None else found.to_dict()},
         )
 
     def estimate_many(

@@ -64,6 +64,8 @@ class View:
             viewpoint of the *looked-at* camera (``rect @ R``), which is what the method estimates
             and what a ground-truth reference elevation should be taken from.
         name: a label for messages and reports (the file name when loaded from a file).
+        image_K: ``(3, 3)`` float64 intrinsics of the looked-at camera in ``image``'s pixels, or
+            ``None`` when unknown (it is not saved with a reference state: a restored view has none).
     """
 
     image: torch.Tensor
@@ -75,6 +77,7 @@ class View:
     elevation: float | None = None
     meta: dict = dataclasses.field(default_factory=dict)
     name: str = "view"
+    image_K: torch.Tensor | None = None
 
     @property
     def size(self) -> int:
@@ -329,6 +332,7 @@ def load_view(
     white_threshold: int = 250,
     meta: Mapping[str, Any] | None = None,
     name: str | None = None,
+    min_object_size: int = 4,
 ) -> View:
     """Load an image of the object as a :class:`View` (mask, white background, look-at warp).
 
@@ -350,13 +354,16 @@ def load_view(
         white_threshold: see ``mask``.
         meta: extra metadata merged into ``View.meta``.
         name: label of the view (default: the file name).
+        min_object_size: the object's bounding box must be at least this many pixels on its longer
+            side (a smaller one holds too little to estimate a pose from).
 
     Returns:
         The :class:`View`.
 
     Raises:
         ValueError: unreadable or non-image file, NaN/inf values, a mask of the wrong size, an empty
-            mask (no object found), a bad K, or an elevation outside [-90, 90].
+            mask (no object found), an object smaller than ``min_object_size``, a bad K, or an
+            elevation outside [-90, 90].
     """
     render_meta: dict = {}
     if all(hasattr(source, a) for a in ("image", "mask", "K", "meta")) and not isinstance(source, torch.Tensor):
@@ -381,6 +388,13 @@ def load_view(
             f"no object found in {name or default_name}: the mask is empty; pass mask=, or an image whose "
             "background is white or transparent"
         )
+    ys, xs = np.nonzero(m)
+    extent = (int(xs.max() - xs.min()) + 1, int(ys.max() - ys.min()) + 1)
+    if max(extent) < int(min_object_size):
+        raise ValueError(
+            f"the object in {name or default_name} is only {extent[0]}x{extent[1]} pixels; at least {int(min_object_size)} "
+            "pixels on its longer side are needed to estimate a pose: pass a larger image of it, or a correct mask"
+        )
     if elevation is not None:
         check_elevation(elevation, "elevation")
         elevation = float(elevation)
@@ -399,6 +413,9 @@ def load_view(
         raise ValueError(f"K must have positive focal lengths, got fx={Km[0, 0]}, fy={Km[1, 1]}")
 
     warp, warp_mask, rect, bbox = look_at_warp(rgb, m, Km, margin=margin, exact=exact_look_at)
+    _, K_new, _, _, side = look_at_homography(m, Km, margin=margin, exact=exact_look_at)
+    K_image = K_new.copy()
+    K_image[:2] *= size / side
     if "pose" in meta_all:
         meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect)
     out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
@@ -413,4 +430,5 @@ def load_view(
         elevation=elevation,
         meta=meta_all,
         name=name or default_name,
+        image_K=torch.from_numpy(K_image),
     )

@@ -103,7 +103,7 @@ class TestLoadViewStructure:
     @pytest.mark.parametrize("box", [(30, 22, 50, 42), (0, 0, 9, 4), (61, 40, 79, 63), (10, 5, 10, 5)])
     def test_bbox_inclusive_max(self, box):
         a = picture(box=box)
-        v = load_view(a)
+        v = load_view(a, min_object_size=1)  # (10, 5, 10, 5) is one pixel: only the bbox convention is tested here
         assert v.bbox == box
         assert v.bbox == own_bbox((a <= 250).any(axis=-1))
 
@@ -632,6 +632,15 @@ class TestLoadViewBadInput:
             load_view(np.zeros((H, W, 2), np.uint8))
         with pytest.raises(ValueError, match="too small"):
             load_view(np.zeros((1, W, 3), np.uint8))
+
+    def test_object_too_small_to_hold_a_pose(self):
+        img = np.full((64, 64, 3), 255, np.uint8)
+        img[30:32, 30:33] = 0  # a 3x2-pixel object
+        with pytest.raises(ValueError, match="only 3x2 pixels; at least 4"):
+            load_view(img)
+        assert load_view(img, min_object_size=3).bbox == (30, 30, 32, 31)
+        with pytest.raises(ValueError, match="too small|only 1x1"):
+            load_view(np.array([[[0, 0, 0], [255, 255, 255]], [[255, 255, 255], [255, 255, 255]]], np.uint8))
 
     def test_unsupported_source(self):
         with pytest.raises(ValueError, match="cannot load an image from dict"):

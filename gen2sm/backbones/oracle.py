@@ -266,7 +266,7 @@ class OracleBackbone(NovelViewBackbone):
         r = (vp[:, 2] + d_radius.detach().double().cpu()).tolist()
         images, meta = [], []
         for i, (e, a, rr) in enumerate(zip(el, az, r)):
-            image, _, position = self._solve(e, a, rr)
+            image, _, position, K = self._solve(e, a, rr)
             if self.degradation:
                 cond_image = self._solve(float(vp[i, 0]), float(vp[i, 1]), float(vp[i, 2]))[0]
                 image = self.degrade(image[None], vp[i : i + 1, 0], torch.tensor([e]), torch.tensor([a - float(vp[i, 1])]),
@@ -278,6 +278,7 @@ class OracleBackbone(NovelViewBackbone):
                 {
                     "looked_at_viewpoint": {"elevation": fe, "azimuth": fa},
                     "viewpoint": {"elevation": position[0], "azimuth": position[1], "radius": rr},
+                    "K": K,  # the prepared image's intrinsics (what a matcher-based estimator may use)
                 }
             )
         return GeneratedViews(torch.stack(images), meta)
@@ -290,26 +291,30 @@ class OracleBackbone(NovelViewBackbone):
         el, az = geometry.rotation_to_viewpoint(rect @ geometry.viewpoint_to_rotation(elevation, azimuth))
         return float(el), float(az)
 
-    def _prepared(self, elevation: float, azimuth: float, radius: float) -> tuple[torch.Tensor, tuple[float, float]]:
+    def _prepared(self, elevation: float, azimuth: float, radius: float) -> tuple[torch.Tensor, tuple[float, float], list]:
         """Render from a camera position and prepare it exactly as :func:`load_view` prepares a query.
 
-        Returns the ``(3, image_size, image_size)`` image and the looked-at viewpoint.
+        Returns the ``(3, image_size, image_size)`` image, the looked-at viewpoint and the prepared
+        image's pixel intrinsics (the looked-at camera's, scaled to ``image_size``) as nested lists.
         """
         from gen2sm import geometry
-        from gen2sm.images import look_at_warp, score_image
+        from gen2sm.images import look_at_homography, look_at_warp, score_image
 
         render = self._renderer.render(elevation, azimuth, radius)
         self.renders += 1
         warp, _, rect, _ = look_at_warp(render.image, render.mask, render.K)
+        _, K_new, _, _, side = look_at_homography(render.mask, render.K)
+        K_image = K_new.copy()
+        K_image[:2] *= self.image_size / side
         el, az = geometry.rotation_to_viewpoint(rect @ torch.from_numpy(render.pose[:3, :3]))
-        return score_image(warp, self.image_size), (float(el), float(az))
+        return score_image(warp, self.image_size), (float(el), float(az)), K_image.tolist()
 
     def _solve(
         self, elevation: float, azimuth: float, radius: float
-    ) -> tuple[torch.Tensor, tuple[float, float], tuple[float, float]]:
+    ) -> tuple[torch.Tensor, tuple[float, float], tuple[float, float], list]:
         """The prepared render whose looked-at viewpoint is ``(elevation, azimuth)``.
 
-        Returns ``(image (3, S, S), achieved looked-at viewpoint, camera position viewpoint)``.
+        Returns ``(image (3, S, S), achieved looked-at viewpoint, camera position viewpoint, K (3x3 lists))``.
         """
         target = _fold(elevation, azimuth)
 
@@ -326,12 +331,12 @@ class OracleBackbone(NovelViewBackbone):
                 break
             u = _fold(u[0] - d[0], u[1] - d[1])
         for attempt in range(3):  # check on the render itself
-            image, w = self._prepared(*u, radius)
+            image, w, K = self._prepared(*u, radius)
             d = offset(w)
             if small(d, self.tol) or attempt == 2:
                 break
             u = _fold(u[0] - d[0], u[1] - d[1])
-        return image, w, u
+        return image, w, u, K
 
     def target_latent(self, elevation: float, azimuth: float, radius: float) -> torch.Tensor:
         """Cached clean target latent ``(3, res, res)`` float32 at a looked-at viewpoint."""

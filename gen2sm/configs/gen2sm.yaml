@@ -1,13 +1,14 @@
 # Primary config of gen2sm. Compose it with `Gen2SM.from_config(NAME, overrides=[...])` or
 # `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
 #
-# Groups choose implementations:   backbone=...  score=...  search=...
+# Groups choose implementations:   backbone=...  score=...  search=...  elevation=...
 # Top-level knobs are shared by the implementations and set by presets:
 defaults:
   - _self_
   - backbone: zero123_105000
   - score: two_side
   - search: grid_sgd
+  - elevation: given
   - preset: paper
 
 n_views: 64            # N, intermediate views (two-side score)

@@ -87,6 +87,7 @@ def pair_to_dict(pair: PosePair) -> dict[str, Any]:
         "reference_mask": None if pair.reference_mask is None else str(pair.reference_mask),
         "query_mask": None if pair.query_mask is None else str(pair.query_mask),
         "reference_elevation": pair.reference_elevation, "query_elevation": pair.query_elevation,
+        "reference_pose": mat(pair.reference_pose), "query_pose": mat(pair.query_pose), "source": pair.source,
         "viewpoint_change": pair.viewpoint_change,
     }
 
@@ -103,20 +104,32 @@ def pair_from_dict(d: dict[str, Any]) -> PosePair:
         reference_mask=None if d.get("reference_mask") is None else Path(d["reference_mask"]),
         query_mask=None if d.get("query_mask") is None else Path(d["query_mask"]),
         reference_elevation=d.get("reference_elevation"), query_elevation=d.get("query_elevation"),
+        reference_pose=mat(d.get("reference_pose")), query_pose=mat(d.get("query_pose")), source=d.get("source"),
     )
 
 
 def load_views(pair: PosePair, known_elevations: bool = True) -> tuple[Any, Any]:
     """The pair's reference and query as :class:`gen2sm.images.View` s (masks, K, and the elevations if known and wanted).
 
-    The elevation passed for each view is its ground truth when the dataset knows it and
-    ``known_elevations``; otherwise none is set (an elevation estimator must supply it).
+    Where the dataset knows the elevations (a z-up frame), each view gets its pose in
+    ``meta["pose"]``, so it knows its **looked-at** viewpoint (``meta["looked_at_viewpoint"]``, what
+    the method estimates), and with ``known_elevations`` that looked-at elevation is set as the
+    view's elevation; otherwise none is set (an elevation estimator must supply it).
+
+    Raises:
+        ValueError: a missing or unreadable image or mask, or an image whose object is too small.
     """
     from gen2sm.images import load_view
 
-    def one(path, mask, K, elevation):
-        return load_view(path, mask=None if mask is None else str(mask), K=K,
-                         elevation=elevation if known_elevations else None)
+    def one(path, mask, K, elevation, pose):
+        if not Path(path).is_file():
+            raise ValueError(f"{pair.object}: image {path} is missing")
+        meta = {"pose": np.asarray(pose).tolist()} if elevation is not None and pose is not None else None
+        view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta)
+        if known_elevations and elevation is not None:
+            looked_at = view.meta.get("looked_at_viewpoint")
+            view = view.with_elevation(float(looked_at["elevation"]) if looked_at else float(elevation))
+        return view
 
-    return (one(pair.reference, pair.reference_mask, pair.reference_K, pair.reference_elevation),
-            one(pair.query, pair.query_mask, pair.query_K, pair.query_elevation))
+    return (one(pair.reference, pair.reference_mask, pair.reference_K, pair.reference_elevation, pair.reference_pose),
+            one(pair.query, pair.query_mask, pair.query_K, pair.query_elevation, pair.query_pose))

@@ -16,6 +16,8 @@ One folder per object::
       "z_up": true,                                      optional: the world is z-up at the object
                                                          (then the elevations are known)
       "reference": 0,                                    optional reference frame index
+      "object": "procedural:3",                          optional: where the object comes from
+                                                         (rendered datasets: the mesh, for the oracle)
       "frames": [
         {"image": "images/000.png", "mask": "masks/000.png",     mask optional
          "pose": [[...], [...], [...]],                  3x4 or 4x4 OpenCV world-to-camera
@@ -92,7 +94,8 @@ def read_folder(folder: str | Path) -> ObjectViews:
         raise ValueError(f"{root / 'poses.json'}: give K for every frame (or a shared \"K\") or for none")
     obj = ObjectViews(root.name, images, stack_poses(poses, str(root / "poses.json")),
                       None if Ks[0] is None else np.stack(Ks), None if masks[0] is None else masks,
-                      z_up=bool(spec.get("z_up", False)), reference=spec.get("reference"))
+                      z_up=bool(spec.get("z_up", False)), reference=spec.get("reference"),
+                      source=None if spec.get("object") is None else str(spec["object"]))
     obj.check_files()
     return obj
 

@@ -58,6 +58,8 @@ class ObjectViews:
         masks: mask files (same order), or ``None`` (alpha channel or non-white pixels).
         z_up: whether the object frame is z-up with the object at the origin (elevations known).
         reference: the reference image index the dataset prescribes (E2VG's ``Q0``), or ``None``.
+        source: where the object comes from, if the dataset says (the folder format's ``"object"``:
+            for rendered datasets the mesh name, which the test-only oracle backbone needs).
     """
 
     name: str
@@ -67,6 +69,7 @@ class ObjectViews:
     masks: list[Path] | None = None
     z_up: bool = False
     reference: int | None = None
+    source: str | None = None
 
     def __post_init__(self) -> None:
         n = len(self.images)
@@ -113,6 +116,10 @@ class PosePair:
         reference_K, query_K: ``(3, 3)`` intrinsics or ``None``.
         reference_mask, query_mask: mask files or ``None``.
         reference_elevation, query_elevation: ground-truth elevations (degrees) or ``None``.
+        reference_pose, query_pose: ``(4, 4)`` world-to-camera poses in the dataset's frame (where
+            the elevations are known, :func:`gen2sm.data.datasets.load_views` gives them to the
+            views, which then know their looked-at viewpoints), or ``None``.
+        source: the object's :attr:`ObjectViews.source`.
     """
 
     object: str
@@ -127,6 +134,9 @@ class PosePair:
     query_mask: Path | None = None
     reference_elevation: float | None = None
     query_elevation: float | None = None
+    reference_pose: np.ndarray | None = None
+    query_pose: np.ndarray | None = None
+    source: str | None = None
 
     @property
     def viewpoint_change(self) -> float:
@@ -188,6 +198,7 @@ def sample_pairs(obj: ObjectViews, reference: int | None = None, max_pairs: int 
             reference_mask=None if obj.masks is None else Path(obj.masks[r]),
             query_mask=None if obj.masks is None else Path(obj.masks[q]),
             reference_elevation=obj.elevation(r), query_elevation=obj.elevation(q),
+            reference_pose=obj.poses[r], query_pose=obj.poses[q], source=obj.source,
         ))
     return out
 

@@ -1,0 +1,25 @@
+# One-2-3-45 (gen2sm.elevation.one2345): the backbone generates 4 views at +-offset degrees and the
+# elevation whose cameras best explain their feature matches wins (coarse, then fine). Used for every
+# image whose elevation is not given. Official: 10 repeats on GSO, 5 on NAVI, 8 custom; DDIM 75, cfg 3.
+_target_: gen2sm.elevation.One2345Elevation
+matcher: sift          # sift (OpenCV, no weights) or loftr (kornia; needs matcher_weights=PATH)
+matcher_weights: null
+matcher_options: {}
+offset: 10.0
+repeats: 4             # independent generations (a deterministic backbone such as the oracle needs 1)
+steps: 50
+guidance: 3.0
+eta: 1.0
+seed: ${seed}
+elevation_range: [0.0, 89.0]
+coarse_step: 10.0
+fine_step: 1.0
+focal: null            # generated views' focal / side when the backbone reports no K (null: Zero123's 280/256)
+max_error: 2.0         # Sampson distance cap, pixels of a 256-px image
+min_matches: 5
+min_pairs: 2
+fallback: 45.0
+prior_elevation: 30.0
+translation: free      # fit each pair's translation; only the hypothesised rotations are trusted
+use_image: true        # match the image itself too, as a fifth view
+pair_weight: equal

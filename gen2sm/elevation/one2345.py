@@ -1,0 +1,352 @@
+r"""``one2345``: the One-2-3-45 elevation estimator (``official-code.md`` §3.2), written for gen2sm.
+
+The idea: a novel-view model generates the image from four viewpoints a small known offset ``o``
+away — higher, lower, to the left and to the right. Where those four cameras sit relative to each
+other depends on the unknown elevation :math:`\theta` of the image: cameras ``o`` degrees apart in
+azimuth are related by a rotation about the world's vertical axis, whose direction in the camera
+frame tilts with :math:`\theta`. So for each candidate :math:`\theta` the four cameras are
+hypothesised at
+
+.. math:: (\theta + o, 0),\quad (\theta - o, 0),\quad (\theta, -o),\quad (\theta, +o)
+
+(elevation, azimuth in degrees; gen2sm's viewpoint convention, :mod:`gen2sm.geometry`; a positive
+elevation delta is a higher camera, which Zero123 calls "polar −o"), feature matches between every
+pair of generated views are scored against the epipolar geometry those hypothesised cameras imply,
+and the elevation with the smallest error wins, coarse then fine.
+
+The error of a pair is the confidence-weighted mean **Sampson distance** (the first-order
+reprojection error of the optimal two-view triangulation, in pixels) of its matches under the
+hypothesised fundamental matrix, each capped at ``max_error`` pixels so that a few wrong matches
+cannot dominate; the official code triangulates view pairs and reprojects into the other views,
+which measures the same consistency with the third view added. A pair of cameras on one meridian
+(the higher and the lower view) is the same rigid configuration at every elevation and carries no
+signal; the other pairs do. The camera distance does not matter (a common scale of the scene and
+the translations leaves every reprojection unchanged); the intrinsics do: a generated view's
+``meta["K"]`` when the backbone reports one (the oracle does), else a pinhole camera with focal
+length ``focal × size`` and the principal point at the centre (Zero123's 49.1° field of view:
+``focal = 280/256``, which One-2-3-45 assumes).
+
+Differences from the official code (stated, not hidden): matches come from a :mod:`gen2sm.matching`
+plugin (SIFT by default; LoFTR from a local file as One-2-3-45 uses); the error is the capped
+Sampson distance above, with each pair's translation direction fitted to its matches (only the
+hypothesised rotations are trusted, ``translation="free"``); the image itself is matched too, as a
+fifth view at the hypothesised elevation (``use_image``); the searched range and steps are options (official: polar 11..81 by 10,
+then ±10 by 1, i.e. elevations 0..89); a repeat is dropped when some pair has fewer than
+``min_matches`` matches (official: none); if no repeat is usable the estimate is ``fallback``
+degrees (official: 45°) and ``details["fallback"]`` is true. Official generation settings: DDIM
+"75" steps, guidance 3, η = 1, 10 repeats on GSO, 5 on NAVI, 8 for custom images.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from gen2sm import geometry
+from gen2sm._checks import check_elevation, check_positive_int
+from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
+from gen2sm.matching import build_matcher
+from gen2sm.matching.base import Matcher, Matches
+
+__all__ = ["One2345Elevation", "hypothesis_poses", "sampson_distance", "fundamental_matrix", "OFFSETS"]
+
+#: the four generated views, as multiples of the offset: (elevation, azimuth) deltas from the image
+OFFSETS = ((1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
+#: view pairs whose relative rotation is the same at every elevation (the two views on the image's meridian)
+UNINFORMATIVE = ((0, 1), (0, 4), (1, 4))
+#: Zero123's focal length as a fraction of the image side (f = 280 px at 256 px: a 49.1° field of view)
+ZERO123_FOCAL = 280.0 / 256.0
+
+
+def hypothesis_poses(elevation: float, offset: float = 10.0, include_image: bool = False) -> np.ndarray:
+    """``(4, 4, 4)`` float64 world-to-camera poses of the four views if the image is at ``elevation`` (degrees).
+
+    Views at :data:`OFFSETS` × ``offset`` from the image's viewpoint ``(elevation, 0)``, unit distance;
+    with ``include_image`` a fifth pose, the image's own, ``(5, 4, 4)``.
+
+    Example:
+        >>> P = hypothesis_poses(30.0)
+        >>> [round(float(v), 6) for v in geometry.pose_to_viewpoint(P[0])[:2]]
+        [40.0, 0.0]
+    """
+    el = [elevation + offset * de for de, _ in OFFSETS] + ([elevation] if include_image else [])
+    az = [offset * da for _, da in OFFSETS] + ([0.0] if include_image else [])
+    return geometry.viewpoint_to_pose(torch.tensor(el, dtype=torch.float64), torch.tensor(az, dtype=torch.float64)).numpy()
+
+
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def fundamental_matrix(K0: np.ndarray, K1: np.ndarray, P0: np.ndarray, P1: np.ndarray) -> np.ndarray:
+    """``F`` with ``x1ᵀ F x0 = 0`` for pixels ``x0`` of camera 0 and ``x1`` of camera 1 (homogeneous).
+
+    Args:
+        K0, K1: ``(3, 3)`` pixel intrinsics.
+        P0, P1: ``(4, 4)`` or ``(3, 4)`` OpenCV world-to-camera poses.
+    """
+    R = P1[:3, :3] @ P0[:3, :3].T
+    t = P1[:3, 3] - R @ P0[:3, 3]
+    return np.linalg.inv(K1).T @ _skew(t) @ R @ np.linalg.inv(K0)
+
+
+def _free_translation_F(K0: np.ndarray, K1: np.ndarray, R: np.ndarray, m: Matches, cap: float,
+                        max_hypotheses: int = 256) -> np.ndarray:
+    """The fundamental matrix with rotation ``R`` and the translation direction that best explains the matches.
+
+    With ``R`` fixed the epipolar constraint ``x̂1ᵀ [t]× R x̂0 = 0`` is linear in ``t``:
+    ``t · a = 0`` with ``a = R x̂0 × x̂1``, so two matches give ``t = a_i × a_j``. Every pair of matches
+    (or a fixed sample of ``max_hypotheses`` pairs, always the same for the same matches) is tried
+    and the ``t`` with the smallest capped Sampson error wins (a RANSAC with a robust score).
+    """
+    Ki0, Ki1 = np.linalg.inv(K0), np.linalg.inv(K1)
+    x0 = np.concatenate([m.points0, np.ones((len(m), 1))], 1) @ Ki0.T
+    x1 = np.concatenate([m.points1, np.ones((len(m), 1))], 1) @ Ki1.T
+    a = np.cross(x0 @ R.T, x1)
+    i, j = np.triu_indices(len(m), 1)
+    if len(i) > max_hypotheses:
+        pick = np.random.default_rng(len(m)).choice(len(i), max_hypotheses, replace=False)
+        i, j = i[pick], j[pick]
+    ts = np.cross(a[i], a[j])
+    norms = np.linalg.norm(ts, axis=1)
+    ts = ts[norms > 1e-12] / norms[norms > 1e-12, None]
+    if not len(ts):
+        return fundamental_matrix(K0, K1, np.eye(4), np.eye(4))
+    # Sampson distance of every match under every hypothesis, vectorised: F_h = Ki1ᵀ [t_h]× R Ki0
+    skews = np.zeros((len(ts), 3, 3))
+    skews[:, 0, 1], skews[:, 0, 2], skews[:, 1, 2] = -ts[:, 2], ts[:, 1], -ts[:, 0]
+    skews[:, 1, 0], skews[:, 2, 0], skews[:, 2, 1] = ts[:, 2], -ts[:, 1], ts[:, 0]
+    Fs = Ki1.T[None] @ skews @ (R @ Ki0)[None]
+    h0 = np.concatenate([m.points0, np.ones((len(m), 1))], 1)
+    h1 = np.concatenate([m.points1, np.ones((len(m), 1))], 1)
+    Fx0 = np.einsum("hab,kb->hka", Fs, h0)
+    Ftx1 = np.einsum("hba,kb->hka", Fs, h1)
+    num = np.abs(np.einsum("kb,hkb->hk", h1, Fx0))
+    den = np.sqrt(Fx0[..., 0] ** 2 + Fx0[..., 1] ** 2 + Ftx1[..., 0] ** 2 + Ftx1[..., 1] ** 2)
+    cost = np.minimum(num / np.maximum(den, 1e-12), cap).sum(1)
+    return Fs[int(np.argmin(cost))]
+
+
+def sampson_distance(F: np.ndarray, points0: np.ndarray, points1: np.ndarray) -> np.ndarray:
+    """``(K,)`` Sampson distances in pixels of matches ``(K, 2)`` under ``F`` (:func:`fundamental_matrix`).
+
+    The first-order approximation of the distance to the closest pair of points that satisfy the
+    epipolar constraint exactly: :math:`|x_1^\\top F x_0| / \\sqrt{(Fx_0)_1^2 + (Fx_0)_2^2 + (F^\\top x_1)_1^2 + (F^\\top x_1)_2^2}`.
+    """
+    x0 = np.concatenate([points0, np.ones((len(points0), 1))], 1)
+    x1 = np.concatenate([points1, np.ones((len(points1), 1))], 1)
+    Fx0, Ftx1 = x0 @ F.T, x1 @ F
+    num = np.abs(np.sum(x1 * Fx0, axis=1))
+    den = np.sqrt(Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2)
+    return num / np.maximum(den, 1e-12)
+
+
+class One2345Elevation(ElevationEstimator):
+    """The One-2-3-45 elevation estimator (module docstring).
+
+    Args:
+        matcher: ``"sift"`` (default, OpenCV, no weights), ``"loftr"`` (kornia, local weights) or a
+            :class:`gen2sm.matching.Matcher`.
+        matcher_weights: the LoFTR weights file (``matcher=loftr`` only).
+        matcher_options: more keyword arguments of the matcher (e.g. ``{"ratio": 0.8}``).
+        offset: the views' offset from the image, degrees (official 10).
+        repeats: independent generations of the four views whose errors are summed (official 10 on
+            GSO; a deterministic backbone such as the oracle needs 1).
+        steps, guidance, eta: the generation's DDIM settings (official 75 → 77 steps, 3.0, 1.0).
+        seed: generation seed of the first repeat (repeat ``k`` uses ``seed + k``).
+        elevation_range: ``(lo, hi)`` degrees searched (official 0..89).
+        coarse_step: spacing of the coarse round, degrees; the fine round covers the best coarse
+            elevation ± ``coarse_step`` at ``fine_step``.
+        fine_step: spacing of the fine round, degrees.
+        focal: focal length of the generated views as a fraction of their side, when the backbone
+            does not report their ``K`` (default: Zero123's ``280/256``).
+        max_error: each match's Sampson distance is capped at this many pixels (of a 256-px image;
+            scaled with the image size).
+        min_matches: a pair of views is used only with at least this many matches.
+        min_pairs: a repeat is used only if at least this many of its informative pairs (all but the
+            higher/lower pair, module docstring) are.
+        fallback: the elevation returned when no repeat is usable (official 45).
+        prior_elevation: the condition elevation passed to backbones that need one to generate
+            (Stable Zero123's ``relative+condition_elevation`` signature); others ignore it.
+        reference_input: ``"generation"`` (the 220-px generation framing) or ``"score"`` image of the view.
+        translation: ``"free"`` (default): only the hypothesised cameras' rotations are used, each
+            pair's translation direction is fitted (a look-at warp moves a camera's optical axis off
+            the object's origin, so hypothesised centres can be off); ``"hypothesis"``: the
+            hypothesised poses as they are.
+        use_image: also match the image itself, hypothesised at ``(elevation, 0)`` with its
+            looked-at intrinsics (``View.image_K``), against the four views (not in the official code;
+            on the oracle it lowered the median error of development images from 2.2° to 1.9°).
+        pair_weight: ``"equal"`` (each pair's mean error counts once) or ``"matches"`` (× its match count).
+
+    Raises:
+        ValueError: an unknown matcher, LoFTR without weights, or a bad setting.
+    """
+
+    name = "one2345"
+
+    def __init__(
+        self,
+        matcher: str | Matcher = "sift",
+        matcher_weights: str | None = None,
+        matcher_options: dict | None = None,
+        offset: float = 10.0,
+        repeats: int = 4,
+        steps: int = 50,
+        guidance: float = 3.0,
+        eta: float = 1.0,
+        seed: int = 0,
+        elevation_range: Sequence[float] = (0.0, 89.0),
+        coarse_step: float = 10.0,
+        fine_step: float = 1.0,
+        focal: float | None = None,
+        max_error: float = 2.0,
+        min_matches: int = 5,
+        min_pairs: int = 2,
+        fallback: float = 45.0,
+        prior_elevation: float = 30.0,
+        reference_input: str = "generation",
+        translation: str = "free",
+        use_image: bool = True,
+        pair_weight: str = "equal",
+    ) -> None:
+        options = dict(matcher_options or {})
+        if matcher_weights is not None:
+            options["weights"] = matcher_weights
+        if matcher == "sift" and "weights" in options:
+            raise ValueError("matcher_weights is for matcher=loftr; SIFT needs no weights")
+        self.matcher = build_matcher(matcher, **options)
+        if not (math.isfinite(offset) and 0.0 < offset < 45.0):
+            raise ValueError(f"offset must be in (0, 45) degrees, got {offset}")
+        self.repeats = check_positive_int(repeats, "repeats")
+        self.steps = check_positive_int(steps, "steps")
+        self.min_matches = check_positive_int(min_matches, "min_matches")
+        self.min_pairs = check_positive_int(min_pairs, "min_pairs")
+        lo, hi = (float(v) for v in elevation_range)
+        check_elevation(lo, "elevation_range[0]")
+        check_elevation(hi, "elevation_range[1]")
+        if not lo < hi:
+            raise ValueError(f"elevation_range must be (lo, hi) with lo < hi, got {elevation_range}")
+        if not (coarse_step > 0 and fine_step > 0 and max_error > 0):
+            raise ValueError("coarse_step, fine_step and max_error must be positive")
+        if focal is not None and not focal > 0:
+            raise ValueError(f"focal must be positive, got {focal}")
+        if reference_input not in ("generation", "score"):
+            raise ValueError(f"reference_input must be 'generation' or 'score', got {reference_input!r}")
+        check_elevation(fallback, "fallback")
+        check_elevation(prior_elevation, "prior_elevation")
+        self.offset, self.guidance, self.eta, self.seed = float(offset), float(guidance), float(eta), int(seed)
+        self.elevation_range, self.coarse_step, self.fine_step = (lo, hi), float(coarse_step), float(fine_step)
+        self.focal, self.max_error, self.fallback = focal, float(max_error), float(fallback)
+        self.prior_elevation, self.reference_input = float(prior_elevation), reference_input
+        if translation not in ("free", "hypothesis"):
+            raise ValueError(f"translation must be 'free' or 'hypothesis', got {translation!r}")
+        self.translation = translation
+        if pair_weight not in ("equal", "matches"):
+            raise ValueError(f"pair_weight must be 'equal' or 'matches', got {pair_weight!r}")
+        self.use_image, self.pair_weight = bool(use_image), pair_weight
+
+    def config(self) -> dict:
+        return {
+            "name": self.name, "matcher": self.matcher.config(), "offset": self.offset, "repeats": self.repeats,
+            "steps": self.steps, "guidance": self.guidance, "eta": self.eta, "seed": self.seed,
+            "elevation_range": list(self.elevation_range), "coarse_step": self.coarse_step, "fine_step": self.fine_step,
+            "focal": self.focal, "max_error": self.max_error, "min_matches": self.min_matches, "min_pairs": self.min_pairs, "fallback": self.fallback,
+            "translation": self.translation, "use_image": self.use_image, "pair_weight": self.pair_weight,
+        }
+
+    # -- the four views and their matches ----------------------------------------------------------
+    def generate_views(self, backbone: Any, view: Any, repeat: int = 0, progress: bool = False) -> tuple[torch.Tensor, list[np.ndarray]]:
+        """The four generated views of one repeat: ``(4, 3, S, S)`` float in [0, 1] (8-bit values) and their ``K`` s."""
+        image = view.generation_image if self.reference_input == "generation" else view.image
+        dev = backbone.device
+        d = torch.tensor(OFFSETS, dtype=torch.float64) * self.offset
+        with torch.no_grad():
+            cond = backbone.encode(image[None].to(dev), [view.meta])
+            out = backbone.generate(
+                cond.select(torch.zeros(len(OFFSETS), dtype=torch.int64)),
+                torch.deg2rad(d[:, 0]).float().to(dev), torch.deg2rad(d[:, 1]).float().to(dev),
+                torch.zeros(len(OFFSETS), device=dev),
+                cond_elevation=torch.full((len(OFFSETS),), math.radians(self.prior_elevation), device=dev),
+                steps=self.steps, guidance=self.guidance, eta=self.eta,
+                generator=torch.Generator().manual_seed(self.seed + repeat), progress=progress,
+            )
+        images = (out.images.float().clamp(0, 1) * 255).round() / 255.0  # 8-bit, as the official code's PNGs
+        size = images.shape[-1]
+        nominal = np.array([[(self.focal or ZERO123_FOCAL) * size, 0.0, size / 2.0],
+                            [0.0, (self.focal or ZERO123_FOCAL) * size, size / 2.0], [0.0, 0.0, 1.0]])
+        Ks = []
+        for m in out.meta:
+            K = m.get("K") if isinstance(m, dict) and self.focal is None else None
+            Ks.append(nominal if K is None else np.asarray(K, dtype=np.float64))
+        return images, Ks
+
+    def match_views(self, images: torch.Tensor) -> dict[tuple[int, int], Matches]:
+        """Foreground matches of every pair ``(i, j)``, ``i < j``, of the generated views."""
+        n = images.shape[0]
+        return {(i, j): self.matcher.match_foreground(images[i], images[j]) for i in range(n) for j in range(i + 1, n)}
+
+    # -- the error of an elevation -----------------------------------------------------------------
+    def error(self, elevation: float, matches: dict[tuple[int, int], Matches], Ks: Sequence[np.ndarray], size: int) -> float:
+        """Summed capped Sampson error (pixels) of one repeat's matches if the image is at ``elevation``."""
+        P = hypothesis_poses(elevation, self.offset, include_image=len(Ks) > len(OFFSETS))
+        cap = self.max_error * size / 256.0
+        total = 0.0
+        for (i, j), m in matches.items():
+            if not len(m):
+                continue
+            F = fundamental_matrix(Ks[i], Ks[j], P[i], P[j])
+            if self.translation == "free":
+                F = _free_translation_F(Ks[i], Ks[j], P[j][:3, :3] @ P[i][:3, :3].T, m, cap)
+            d = np.minimum(sampson_distance(F, m.points0, m.points1), cap)
+            w = np.maximum(m.confidence, 1e-6)
+            total += float(np.sum(w * d) / np.sum(w)) * (len(m) if self.pair_weight == "matches" else 1.0)
+        return total
+
+    def estimate(self, backbone: Any, view: Any, progress: bool = False) -> ElevationEstimate:
+        """The elevation of ``view``'s (looked-at) camera, degrees (module docstring)."""
+        start = time.perf_counter()
+        usable, counts = [], []
+        for r in tqdm(range(self.repeats), desc="elevation", disable=not progress):
+            images, Ks = self.generate_views(backbone, view, r)
+            if self.use_image:  # the image itself, at (elevation, 0), with its looked-at intrinsics
+                own = view.image
+                if own.shape[-1] != images.shape[-1]:
+                    own = torch.nn.functional.interpolate(own[None], size=images.shape[-2:], mode="area")[0]
+                K_own = (Ks[0] if view.image_K is None else view.image_K.numpy()).astype(np.float64).copy()
+                K_own[:2] *= images.shape[-1] / view.image.shape[-1]
+                images, Ks = torch.cat([images, own[None].float()], 0), [*Ks, K_own]
+            matches = self.match_views(images)
+            n = [len(m) for m in matches.values()]
+            counts.append(n)
+            kept = {k: m for k, m in matches.items() if len(m) >= self.min_matches}
+            if sum(1 for k in kept if k not in UNINFORMATIVE) >= self.min_pairs:
+                usable.append((kept, Ks, images.shape[-1]))
+        details: dict[str, Any] = {"matches": counts, "repeats_used": len(usable), "matcher": self.matcher.name}
+        if not usable:
+            warnings.warn(
+                f"one2345: no repeat had {self.min_pairs} informative pairs of generated views of {view.name} with "
+                f"{self.min_matches} matches each; "
+                f"returning the fallback elevation {self.fallback}°", RuntimeWarning, stacklevel=2,
+            )
+            return ElevationEstimate(self.fallback, self.name, {**details, "fallback": True}, time.perf_counter() - start)
+
+        def total(e: float) -> float:
+            return sum(self.error(e, m, K, s) for m, K, s in usable)
+
+        lo, hi = self.elevation_range
+        coarse = np.arange(lo, hi + 1e-9, self.coarse_step)
+        coarse_err = [total(float(e)) for e in coarse]
+        best = float(coarse[int(np.argmin(coarse_err))])
+        fine = np.arange(max(lo, best - self.coarse_step), min(hi, best + self.coarse_step) + 1e-9, self.fine_step)
+        fine_err = [total(float(e)) for e in fine]
+        elevation = float(fine[int(np.argmin(fine_err))])
+        details.update({"fallback": False, "coarse": {"elevation": coarse.tolist(), "error": coarse_err},
+                        "fine": {"elevation": fine.tolist(), "error": fine_err}})
+        return ElevationEstimate(elevation, self.name, details, time.perf_counter() - start)

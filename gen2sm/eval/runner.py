@@ -1,0 +1,328 @@
+r"""``gen2sm eval DATASET``: evaluate an estimator on a posed dataset, resumably, on one or many devices.
+
+DATASET is a dataset folder (E2VG's GSO or NAVI layout or gen2sm's folder format,
+:mod:`gen2sm.data.datasets`), whose pairs are sampled as E2VG does, or a pairs file written by
+``gen2sm pairs`` (JSON lines). The estimator is composed from ``--config`` and ``KEY=VALUE``
+overrides exactly as for ``gen2sm estimate``.
+
+**Results** go to one JSON-lines file (the format :mod:`gen2sm.eval.report` reads): a header
+``{"kind": "header", "version", "name", "dataset", "config", "settings", "model"}`` — the composed
+configuration (interpolations unresolved), the evaluation settings and the model identity — then one
+``{"kind": "pair", ...}`` line per pair with its rotation error (degrees), the viewpoint change δ, the
+elevation errors where the ground truth is known, the image files and the estimate.
+
+**Running on many devices** uses Lightning Fabric (``--accelerator``, ``--devices``, ``--num-nodes``,
+``--strategy``; CPU processes talk over gloo). Pairs are sharded **by reference** — all pairs of a
+(object, reference) go to one rank, round-robin in the dataset's order — so each reference's
+intermediate views are generated once, on one rank. Every rank appends each finished pair to its own
+shard ``OUT.parts/rank<R>.jsonl`` at once (append, flush, ``fsync``); at the end rank 0 merges the
+shards and any earlier ``OUT`` into ``OUT`` (atomically: a temporary file renamed over it), in the
+dataset's pair order, and removes the shards.
+
+**Resuming**: a rerun with the same command reads ``OUT`` and the shards, skips every pair already
+there (a pair is its object, reference index and query index), and never writes one twice — after a
+crash, Ctrl-C or SIGKILL at most the pair in flight is lost and redone. A rerun whose configuration or
+settings differ from the header of an existing ``OUT`` (or shard) is refused: its results would mix
+two estimators.
+
+**The oracle** (``backbone=oracle``, test-only) renders a known mesh: when its ``backbone.mesh`` is
+left unset, each object's mesh is taken from the dataset (the folder format's ``"object"``, which
+:func:`gen2sm.data.folder.render_folder_dataset` writes).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+from collections import OrderedDict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gen2sm.data.pose_pairs import PosePair
+
+__all__ = ["RESULTS_VERSION", "run_eval", "read_pairs", "pair_key", "results_header"]
+
+RESULTS_VERSION = 1
+
+
+def pair_key(row: dict[str, Any] | PosePair) -> tuple[str, int, int]:
+    """The identity of a pair in results: ``(object, reference_index, query_index)``."""
+    if isinstance(row, PosePair):
+        return (row.object, int(row.reference_index), int(row.query_index))
+    return (str(row["object"]), int(row["reference_index"]), int(row["query_index"]))
+
+
+def read_pairs(dataset: str | os.PathLike, kind: str = "auto", max_pairs: int = 20, seed: int = 0,
+               include_self: bool = True) -> list[PosePair]:
+    """The pairs of a dataset folder (sampled as E2VG does) or of a ``gen2sm pairs`` file.
+
+    Raises:
+        ValueError: a missing dataset, a pairs file with a bad line, or no pair at all.
+    """
+    from gen2sm.data.datasets import dataset_pairs, pair_from_dict
+
+    path = Path(dataset)
+    if path.is_file():
+        pairs = []
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if not line.strip():
+                continue
+            try:
+                pairs.append(pair_from_dict(json.loads(line)))
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+                raise ValueError(f"{path}:{n}: not a pair line of 'gen2sm pairs' ({exc})") from exc
+    else:
+        pairs = dataset_pairs(path, kind, max_pairs, seed, include_self=include_self)
+    if not pairs:
+        raise ValueError(f"{path}: no pair to evaluate")
+    keys = [pair_key(p) for p in pairs]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"{path}: a pair appears twice (object, reference index, query index)")
+    return pairs
+
+
+def results_header(cfg: Any, settings: dict[str, Any], dataset: str, name: str, model: dict[str, Any]) -> dict[str, Any]:
+    """The header line of a results file (module docstring)."""
+    from omegaconf import OmegaConf
+
+    return {"kind": "header", "version": RESULTS_VERSION, "name": name, "dataset": dataset,
+            "config": OmegaConf.to_container(cfg, resolve=False), "settings": settings, "model": model}
+
+
+def _read_lines(path: Path) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
+    """Header and pair lines of a results file or shard; a torn last line (a kill mid-write) is dropped."""
+    header, rows = None, []
+    if not path.is_file():
+        return header, rows
+    lines = path.read_text().splitlines()
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if n == len(lines):
+                break  # the line being written when the process died
+            raise ValueError(f"{path}:{n}: not a JSON line ({exc.msg}); is this a gen2sm results file?") from exc
+        if row.get("kind") == "header":
+            header = row
+        elif row.get("kind") == "pair":
+            rows.append(row)
+    return header, rows
+
+
+def _check_same(existing: dict[str, Any] | None, header: dict[str, Any], where: Path) -> None:
+    if existing is None:
+        return
+    for key in ("config", "settings"):
+        if existing.get(key) != header[key]:
+            old, new = existing.get(key) or {}, header[key]
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)) if isinstance(old, dict) else [key]
+            raise ValueError(
+                f"{where} holds results of another {key} (differs in: {', '.join(map(str, diff[:6]))}); resuming would mix "
+                "two estimators: pass another --out, or the same configuration and settings as before"
+            )
+
+
+def _drop_torn_tail(path: Path) -> None:
+    """Cut a last line left without its newline by a kill mid-write, so appending cannot glue onto it."""
+    if not path.is_file():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with path.open("r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def _append(handle: Any, row: dict[str, Any]) -> None:
+    handle.write(json.dumps(row) + "\n")
+    handle.flush()
+    os.fsync(handle.fileno())
+
+
+def _pair_row(pair: PosePair, ref_view: Any, query_view: Any, pose: Any, rank: int) -> dict[str, Any]:
+    from gen2sm import geometry
+
+    error = float(geometry.rotation_error(pose.rotation, np.asarray(pair.rotation)))
+    row: dict[str, Any] = {
+        "kind": "pair", "object": pair.object, "reference_index": pair.reference_index, "query_index": pair.query_index,
+        "reference": str(pair.reference), "query": str(pair.query), "viewpoint_change": pair.viewpoint_change,
+        "rotation_error": error, "elevation_error": None, "reference_elevation_error": None,
+        "estimate": pose.to_dict(), "rank": rank,
+    }
+    q_truth = (query_view.meta.get("looked_at_viewpoint") or {}).get("elevation") if pair.query_elevation is not None else None
+    r_truth = (ref_view.meta.get("looked_at_viewpoint") or {}).get("elevation") if pair.reference_elevation is not None else None
+    if q_truth is not None:
+        row["elevation_error"] = float(pose.elevation - q_truth)
+    if r_truth is not None:
+        row["reference_elevation_error"] = float(pose.reference_elevation - r_truth)
+        initial = pose.initial_elevation
+        row["initial_elevation_error"] = None if initial is None or q_truth is None else float(initial - q_truth)
+    return row
+
+
+def _needs_mesh(cfg: Any) -> bool:
+    from omegaconf import OmegaConf
+
+    node = cfg.get("backbone")
+    return node is not None and "mesh" in node.keys() and OmegaConf.is_missing(node, "mesh")
+
+
+def run_eval(
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    config: str | os.PathLike = "paper",
+    overrides: Sequence[str] = (),
+    *,
+    kind: str = "auto",
+    max_pairs: int = 20,
+    seed: int = 0,
+    include_self: bool = True,
+    known_elevations: bool = True,
+    limit: int | None = None,
+    name: str | None = None,
+    accelerator: str = "cpu",
+    devices: int | str = 1,
+    num_nodes: int = 1,
+    strategy: str = "auto",
+    progress: bool = True,
+) -> Path:
+    """Evaluate on a dataset and write (or complete) the results file ``out`` (module docstring).
+
+    Args:
+        dataset: a dataset folder or a ``gen2sm pairs`` file.
+        out: the results file (``.jsonl``).
+        config, overrides: the estimator, as for :meth:`gen2sm.Gen2SM.from_config`.
+        kind, max_pairs, seed, include_self: the pair sampling of a dataset folder (E2VG: 20, 0, kept).
+        known_elevations: give the views their ground-truth elevations where the dataset knows them;
+            ``False``: nobody knows any elevation (use ``elevation=one2345`` then).
+        limit: evaluate only the first ``limit`` pairs (a quick look; part of the settings).
+        name: the row name in reports (default: ``out``'s stem).
+        accelerator, devices, num_nodes, strategy: Lightning Fabric's.
+        progress: a progress bar with the running accuracy.
+
+    Returns:
+        ``out``.
+
+    Raises:
+        ValueError: a bad dataset or configuration, or an existing ``out`` made with other settings.
+    """
+    import torch
+    from lightning.fabric import Fabric
+    from tqdm.auto import tqdm
+
+    from gen2sm.config import compose
+    from gen2sm.data.datasets import load_views
+    from gen2sm.estimator import Gen2SM
+
+    out = Path(out)
+    if out.suffix != ".jsonl":
+        raise ValueError(f"the results file must end in .jsonl, got {out}")
+    pairs = read_pairs(dataset, kind, max_pairs, seed, include_self)
+    if limit is not None:
+        if int(limit) < 1:
+            raise ValueError(f"limit must be >= 1, got {limit}")
+        pairs = pairs[: int(limit)]
+    overrides = [str(o) for o in overrides]
+    cfg = compose(config, overrides)
+    per_object = _needs_mesh(cfg)
+    if per_object and any(p.source is None for p in pairs):
+        raise ValueError("backbone.mesh is unset and the dataset does not name each object's mesh (\"object\" in poses.json); "
+                         "set backbone.mesh=... or evaluate a dataset written by render_folder_dataset")
+    settings = {"config_name": str(config), "overrides": overrides, "kind": kind, "max_pairs": int(max_pairs), "seed": int(seed),
+                "include_self": bool(include_self), "known_elevations": bool(known_elevations), "limit": limit}
+    parts = out.parent / (out.name + ".parts")
+    header0 = results_header(cfg, settings, str(Path(dataset).resolve()), name or out.stem, {})
+    _check_same(_read_lines(out)[0], header0, out)
+    for shard in sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []:
+        _check_same(_read_lines(shard)[0], header0, shard)
+
+    fabric = Fabric(accelerator=accelerator, devices=devices, num_nodes=num_nodes, strategy=strategy)
+    fabric.launch()
+    rank, world = fabric.global_rank, fabric.world_size
+    if accelerator == "cpu" and world > 1:
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
+    elif torch.cuda.is_available() and accelerator in ("gpu", "cuda", "auto"):
+        torch.cuda.set_device(fabric.local_rank)
+
+    done = {pair_key(r) for r in _read_lines(out)[1]}
+    for shard in sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []:
+        done |= {pair_key(r) for r in _read_lines(shard)[1]}
+    groups: OrderedDict[tuple[str, int], list[PosePair]] = OrderedDict()
+    for p in pairs:
+        groups.setdefault((p.object, p.reference_index), []).append(p)
+    mine = [g for i, g in enumerate(groups.values()) if i % world == rank]
+    todo = [[p for p in g if pair_key(p) not in done] for g in mine]
+    todo = [g for g in todo if g]
+
+    parts.mkdir(parents=True, exist_ok=True)
+    shard = parts / f"rank{rank}.jsonl"
+    _drop_torn_tail(shard)
+    estimators: dict[str | None, Gen2SM] = {}
+
+    def estimator(source: str | None) -> Gen2SM:
+        key = source if per_object else None
+        if key not in estimators:
+            estimators.clear()  # one backbone in memory at a time
+            extra = [f"backbone.mesh={source}"] if per_object else []
+            estimators[key] = Gen2SM.from_config(config, [*overrides, *extra, "progress=false"])
+        return estimators[key]
+
+    errors: list[float] = []
+    bar = tqdm(total=sum(len(g) for g in todo), desc=f"eval{'' if world == 1 else f' rank {rank}'}", position=rank,
+               disable=not progress, dynamic_ncols=True)
+    with shard.open("a") as handle:
+        if shard.stat().st_size == 0 or _read_lines(shard)[0] is None:
+            first = estimator(todo[0][0].source).backbone.identity() if todo and not per_object else (
+                {"backbone": str(cfg.backbone.get("_target_")), "mesh": "per object, from the dataset"} if per_object else {})
+            _append(handle, {**header0, "model": first})
+        for group in todo:
+            est = estimator(group[0].source)
+            ref_view, _ = load_views(group[0], known_elevations)
+            state = est.prepare_reference(ref_view)
+            for pair in group:
+                ref_view, query_view = load_views(pair, known_elevations)
+                pose = est.estimate(state, query_view)
+                row = _pair_row(pair, ref_view, query_view, pose, rank)
+                _append(handle, row)
+                errors.append(row["rotation_error"])
+                bar.update(1)
+                bar.set_postfix(acc30=f"{np.mean(np.asarray(errors) <= 30):.0%}", median=f"{statistics.median(errors):.1f}°")
+    bar.close()
+    fabric.barrier()
+    if rank == 0:
+        _merge(out, parts, pairs, header0)
+    fabric.barrier()
+    return out
+
+
+def _merge(out: Path, parts: Path, pairs: list[PosePair], header0: dict[str, Any]) -> None:
+    """Write ``out`` from itself and the shards (pair order, each pair once), then remove the shards."""
+    header, rows = _read_lines(out)
+    found: dict[tuple, dict[str, Any]] = {pair_key(r): r for r in rows}
+    shards = sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []
+    for s in shards:
+        h, rs = _read_lines(s)
+        header = header or h
+        for r in rs:
+            found.setdefault(pair_key(r), r)
+    order = {pair_key(p): i for i, p in enumerate(pairs)}
+    ordered = sorted(found.values(), key=lambda r: order.get(pair_key(r), len(order)))
+    tmp = out.with_name(out.name + ".tmp")
+    with tmp.open("w") as f:
+        f.write(json.dumps(header or header0) + "\n")
+        for r in ordered:
+            f.write(json.dumps(r) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out)
+    for s in shards:
+        s.unlink()
+    try:
+        parts.rmdir()
+    except OSError:
+        pass

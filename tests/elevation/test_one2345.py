@@ -1,0 +1,183 @@
+"""Elevation estimation: the epipolar geometry (known answers), One-2-3-45 on the oracle, given, the API and CLI."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from gen2sm import geometry
+from gen2sm.elevation import GivenElevation, One2345Elevation, hypothesis_poses, sampson_distance
+from gen2sm.elevation.one2345 import OFFSETS, _free_translation_F, fundamental_matrix
+from gen2sm.matching import Matches
+
+
+def _project(K, P, X):
+    x = (K @ (P[:3, :3] @ X.T + P[:3, 3:4])).T
+    return x[:, :2] / x[:, 2:]
+
+
+def _points(n=60, seed=0):
+    return np.random.default_rng(seed).uniform(-0.4, 0.4, (n, 3))
+
+
+K = np.array([[280.0, 0, 128], [0, 280.0, 128], [0, 0, 1]])
+
+
+def test_hypothesis_poses_are_the_four_offset_viewpoints():
+    P = hypothesis_poses(30.0, 10.0)
+    got = [tuple(round(float(v), 6) % 360 for v in geometry.pose_to_viewpoint(torch.from_numpy(p))[:2]) for p in P]
+    assert got == [(40.0, 0.0), (20.0, 0.0), (30.0, 350.0), (30.0, 10.0)]
+    assert OFFSETS[0] == (1.0, 0.0)  # the first view is the higher one (Zero123's "polar -10")
+    five = hypothesis_poses(30.0, 10.0, include_image=True)
+    assert five.shape == (5, 4, 4) and np.allclose(five[:4], P)
+    assert [round(float(v), 6) % 360 for v in geometry.pose_to_viewpoint(torch.from_numpy(five[4]))[:2]] == [30.0, 0.0]
+
+
+def test_sampson_distance_is_zero_for_exact_matches_and_grows_with_noise():
+    X = _points()
+    P = hypothesis_poses(25.0)
+    x0, x1 = _project(K, P[0], X), _project(K, P[2], X)
+    F = fundamental_matrix(K, K, P[0], P[2])
+    assert sampson_distance(F, x0, x1).max() < 1e-6
+    moved = x1 + np.array([0.0, 3.0])
+    d = sampson_distance(F, x0, moved)
+    assert 0.3 < np.median(d) < 3.0  # a 3-px shift, partly along the epipolar line
+
+
+@pytest.mark.parametrize("views", [4, 5])
+def test_only_the_true_elevation_explains_exact_matches(views):
+    est = One2345Elevation(matcher="sift", repeats=1)
+    X = _points(80, 1)
+    for truth in (5.0, 33.0, 58.0):
+        P = hypothesis_poses(truth, include_image=views == 5)
+        matches = {(i, j): Matches(_project(K, P[i], X), _project(K, P[j], X), np.ones(len(X)))
+                   for i in range(views) for j in range(i + 1, views)}
+        errs = {e: est.error(float(e), matches, [K] * views, 256) for e in range(0, 90, 1)}
+        assert min(errs, key=errs.get) == pytest.approx(truth, abs=1.0)
+
+
+def test_free_translation_absorbs_moved_camera_centres():
+    """Cameras turned as hypothesised but not centred on the origin (a look-at warp): the rotation still tells."""
+    X = _points(80, 2)
+    P = hypothesis_poses(40.0)
+    Q = P.copy()
+    Q[:, :3, 3] += np.array([[0.03, -0.02, 0.0], [0.0, 0.04, 0.01], [-0.03, 0.0, 0.0], [0.02, 0.02, 0.0]])
+    x0, x2 = _project(K, Q[0], X), _project(K, Q[2], X)
+    m = Matches(x0, x2, np.ones(len(X)))
+    fixed = sampson_distance(fundamental_matrix(K, K, P[0], P[2]), x0, x2)
+    free = sampson_distance(_free_translation_F(K, K, P[2][:3, :3] @ P[0][:3, :3].T, m, cap=2.0), x0, x2)
+    assert np.median(fixed) > 1.0 and np.median(free) < 1e-3
+
+
+@pytest.mark.parametrize("name,elevation,azimuth,tol", [("procedural:200001", 24.0, 40.0, 8.0), ("duck", 40.0, 120.0, 15.0)])
+def test_one2345_recovers_the_oracle_elevation(name, elevation, azimuth, tol):
+    from gen2sm.backbones.oracle import OracleBackbone
+    from gen2sm.data.synthetic import Renderer, load_mesh
+    from gen2sm.images import load_view
+
+    with Renderer(load_mesh(name), size=128) as r:
+        view = load_view(r.render(elevation, azimuth))
+    truth = view.meta["looked_at_viewpoint"]["elevation"]
+    found = One2345Elevation(repeats=1).estimate(OracleBackbone(name), view)
+    # one image (the median over many is benchmarks/elevation_accuracy.py's); the duck is nearly
+    # textureless, so SIFT finds few matches on it and its estimates scatter more
+    assert abs(found.elevation - truth) < tol
+    assert found.method == "one2345" and not found.details["fallback"] and found.details["repeats_used"] == 1
+
+
+def test_one2345_falls_back_with_a_warning_when_nothing_matches():
+    from tests._toy import ToyBackbone, toy_view  # a backbone whose generations are blank
+
+    view = toy_view(30.0, 0.0)
+    with pytest.warns(RuntimeWarning, match="fallback elevation 45"):
+        found = One2345Elevation(repeats=2, fallback=45.0).estimate(ToyBackbone(), view)
+    assert found.elevation == 45.0 and found.details["fallback"] and found.details["repeats_used"] == 0
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="unknown matcher"):
+        One2345Elevation(matcher="surf")
+    with pytest.raises(ValueError, match="needs a weights file"):
+        One2345Elevation(matcher="loftr")
+    with pytest.raises(ValueError, match="for matcher=loftr"):
+        One2345Elevation(matcher="sift", matcher_weights="x.ckpt")
+    with pytest.raises(ValueError, match="offset"):
+        One2345Elevation(offset=0.0)
+    with pytest.raises(ValueError, match="elevation_range"):
+        One2345Elevation(elevation_range=(50.0, 10.0))
+    with pytest.raises(ValueError, match="repeats must be a positive integer"):
+        One2345Elevation(repeats=0)
+
+
+def test_given_passes_the_number_on_or_says_what_to_do():
+    from gen2sm.images import load_view
+
+    img = np.full((64, 64, 3), 255, np.uint8)
+    img[10:50, 20:40] = 0
+    assert GivenElevation().estimate(None, load_view(img, elevation=12.0)).elevation == 12.0
+    assert GivenElevation(30.0).estimate(None, load_view(img)).elevation == 30.0
+    with pytest.raises(ValueError, match="elevation=one2345"):
+        GivenElevation().estimate(None, load_view(img))
+    with pytest.raises(ValueError, match="elevation"):
+        GivenElevation(120.0)
+
+
+def test_estimator_estimates_unknown_elevations_and_records_them():
+    from gen2sm import Gen2SM
+    from gen2sm.data.synthetic import Renderer, load_mesh
+    from gen2sm.images import load_view
+
+    with Renderer(load_mesh("procedural:200002"), size=128) as r:
+        ref, query = load_view(r.render(37.0, 100.0)), load_view(r.render(30.0, 150.0))
+    base = ["backbone=oracle", "backbone.mesh=procedural:200002", "n_views=4", "search=grid", "score=one_side", "progress=false"]
+    with pytest.raises(ValueError, match="reference: the elevation of .* is unknown"):
+        Gen2SM.from_config("light", base).prepare_reference(ref)
+    est = Gen2SM.from_config("light", [*base, "elevation=one2345", "elevation.repeats=1"])
+    state = est.prepare_reference(ref)
+    assert state.info["elevation"]["method"] == "one2345"
+    assert abs(state.elevation - ref.meta["looked_at_viewpoint"]["elevation"]) < 5.0
+    pose = est.estimate(state, query)
+    assert pose.elevations["query"]["method"] == "one2345" and pose.initial_elevation == pose.elevations["query"]["elevation"]
+    assert json.loads(json.dumps(pose.to_dict()))["elevations"]["reference"]["method"] == "one2345"
+    # a given elevation always wins over the estimator
+    state2 = est.prepare_reference(ref, elevation=20.0)
+    assert state2.elevation == 20.0 and state2.info["elevation"]["method"] == "view"
+
+
+def test_cli_elevation_prints_json(tmp_path, capsys):
+    from gen2sm.cli import main
+    from gen2sm.data.synthetic import Renderer, load_mesh, save_render
+
+    with Renderer(load_mesh("procedural:200003"), size=128) as r:
+        render = r.render(30.0, 60.0)
+        save_render(render, tmp_path / "img.png")
+    assert main(["elevation", str(tmp_path / "img.png"), "backbone=oracle", "backbone.mesh=procedural:200003",
+                 "elevation.repeats=1", "--json", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["method"] == "one2345" and 0.0 <= out["elevation"] <= 89.0
+    assert main(["elevation", str(tmp_path / "img.png"), "elevation=given", "backbone=oracle", "backbone.mesh=duck", "--quiet"]) == 2
+    assert "estimates nothing" in capsys.readouterr().err
+    assert main(["elevation", str(tmp_path / "img.png"), "elevation.matcher=orb", "backbone=oracle",
+                 "backbone.mesh=duck", "--quiet"]) == 2
+    assert "unknown matcher 'orb'" in capsys.readouterr().err
+
+
+def test_loftr_path_returns_an_angle_in_range(tmp_path):
+    from kornia.feature import LoFTR
+
+    from gen2sm.backbones.oracle import OracleBackbone
+    from gen2sm.data.synthetic import Renderer, load_mesh
+    from gen2sm.images import load_view
+
+    torch.manual_seed(0)
+    path = tmp_path / "loftr.ckpt"
+    torch.save({"state_dict": LoFTR(pretrained=None).state_dict()}, path)
+    with Renderer(load_mesh("procedural:200001"), size=128) as r:
+        view = load_view(r.render(30.0, 40.0))
+    est = One2345Elevation(matcher="loftr", matcher_weights=str(path), matcher_options={"variant": "outdoor", "size": 128}, repeats=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # random weights may match nothing: the fallback
+        found = est.estimate(OracleBackbone("procedural:200001"), view)
+    assert 0.0 <= found.elevation <= 89.0 and found.details["matcher"] == "loftr"
