@@ -10,7 +10,7 @@ elevation 0–60°, azimuth differences stratified over 0–360°, 128-px lit re
   a simulation of generation error growing with the viewpoint change (``gen2sm.backbones.oracle``).
 
 The search starts at the query's true elevation (as the official code starts from an elevation
-estimate; ``--unknown-elevation`` scans elevations instead) and the random-azimuth baseline gets
+estimate; ``--unknown-elevation`` scans elevations instead; ``--no-elevations`` estimates both the reference's and the query's with ``elevation=one2345``) and the random-azimuth baseline gets
 the true elevation too. Methods, each with the official coarse-to-fine grid only (``search=grid``), so every candidate costs
 the same number of denoiser rows ``R = 2 N M``:
 
@@ -175,6 +175,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--unknown-elevation", action="store_true",
                    help="scan query elevations (default: start the grid at the true query elevation, as the official "
                    "code starts from an elevation estimate; the chance baseline also knows it)")
+    p.add_argument("--no-elevations", action="store_true",
+                   help="nobody knows any elevation: the reference's and the query's come from elevation=one2345 "
+                   "(the chance and 'no change' baselines still use the true ones)")
     p.add_argument("--timestep-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="score timestep range as fractions of the schedule (default: the score config's, 0.4 0.43)")
     p.add_argument("--threads", type=int, default=2)
@@ -197,6 +200,8 @@ def main(argv: list[str] | None = None) -> None:
                 key = f"{name}/{method}"
                 all_results[key] = []
                 overrides = ["progress=false", *method_overrides(method, args.n_views, args.samples)]
+                if args.no_elevations:
+                    overrides += ["elevation=one2345", *(["elevation.repeats=1"] if strength is not None else [])]
                 if args.timestep_range:  # the shared knob (generate-and-match runs the whole sampler and ignores it)
                     overrides.append(f"timestep_range=[{args.timestep_range[0]},{args.timestep_range[1]}]")
 
@@ -216,7 +221,9 @@ def main(argv: list[str] | None = None) -> None:
                     all_results[key].append(r)
                     write(out, all_results, meta)
 
-                run_pairs(pairs, estimator, on_result=on_result, known_query_elevation=not args.unknown_elevation)
+                run_pairs(pairs, estimator, on_result=on_result,
+                          known_query_elevation=not (args.unknown_elevation or args.no_elevations),
+                          known_reference_elevation=not args.no_elevations)
                 s = summary(all_results[key])
                 print(f"{key:>22}: acc@30 {100 * s['acc30']:5.1f}%  median {s['median']:6.1f}°  "
                       f"δ≥120° acc@30 {100 * s['large_acc30']:5.1f}% (n={s['large_pairs']})  chance {100 * s['chance_acc30']:.0f}% "

@@ -32,7 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from PIL import Image, UnidentifiedImageError
+from PIL import Image, ImageOps, UnidentifiedImageError
 
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_finite
@@ -127,7 +127,8 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
 
     Accepts a path, a PIL image, a numpy array ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` (uint8, or
     float in [0, 1]), or a tensor ``(3|4, H, W)`` / ``(H, W)`` float in [0, 1]. A PNG written by
-    :func:`gen2sm.data.synthetic.save_render` also yields its metadata.
+    :func:`gen2sm.data.synthetic.save_render` also yields its metadata. A file's EXIF orientation
+    is applied (the image as a viewer shows it, as E2VG reads NAVI's photos).
     """
     meta: dict = {}
     name = "image"
@@ -140,7 +141,8 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
             with Image.open(path) as img:
                 img.load()
                 text = getattr(img, "text", {}) or {}
-                pil = img.copy()
+                # as a viewer shows it: a photo's EXIF orientation applied (NAVI's JPEGs carry one; E2VG transposes them too)
+                pil = ImageOps.exif_transpose(img)
         except (UnidentifiedImageError, OSError, SyntaxError) as exc:
             raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
         if META_KEY in text:
@@ -201,7 +203,7 @@ def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
             raise ValueError(f"mask file '{path}' does not exist or is not a file")
         try:
             with Image.open(path) as img:
-                arr = np.asarray(img.convert("L"))
+                arr = np.asarray(ImageOps.exif_transpose(img).convert("L"))
         except (UnidentifiedImageError, OSError, SyntaxError) as exc:
             raise ValueError(f"cannot read mask '{path}' as an image ({exc})") from exc
     elif isinstance(mask, Image.Image):

@@ -855,3 +855,18 @@ class TestReadImage:
     def test_module_exports(self):
         for n in images.__all__:
             assert hasattr(images, n), n
+
+
+def test_exif_orientation_is_applied(tmp_path):
+    """A photo stored sideways with EXIF orientation 6 (rotate 90° clockwise to view) is read upright."""
+    from PIL import Image
+
+    a = np.full((40, 60, 3), 255, np.uint8)
+    a[5:15, 10:50] = 0  # a wide bar near the top of the upright image
+    stored = Image.fromarray(a).transpose(Image.Transpose.ROTATE_90)  # what the camera wrote: 60 x 40 (W x H = 40 x 60)
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    stored.save(tmp_path / "photo.jpg", exif=exif, quality=95)
+    rgb, _, _, _ = read_image(tmp_path / "photo.jpg")
+    assert rgb.shape[:2] == (40, 60)
+    assert rgb[10, 30].max() < 60 and rgb[30, 30].min() > 200

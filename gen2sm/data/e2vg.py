@@ -13,8 +13,8 @@ gen2sm never downloads them; point the readers at your copies (E2VG's README say
   ``camera.focal_length`` (pixels), ``filename`` and ``image_size = [h, w]``; the pose is
   ``[R(q) | t]`` (object → camera, OpenCV) and ``K = [[f, 0, w // 2], [0, f, h // 2], [0, 0, 1]]``.
   The object frames are not z-up, so elevations are unknown. Objects, scenes and ``Q0`` are
-  :data:`NAVI_OBJECTS`. (NAVI's JPEGs carry EXIF orientations; E2VG transposes them first — the
-  reader returns the files as they are.)
+  :data:`NAVI_OBJECTS`. (NAVI's JPEGs carry EXIF orientations; E2VG transposes them first, and
+  :func:`gen2sm.images.read_image` applies the orientation when it reads a file.)
 """
 
 from __future__ import annotations

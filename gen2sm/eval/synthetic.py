@@ -64,6 +64,7 @@ def run_pairs(
     renderer_for: Callable[[str, Gen2SM], Any] | None = None,
     on_result: Callable[[PairResult], None] | None = None,
     known_query_elevation: bool = False,
+    known_reference_elevation: bool = True,
 ) -> list[PairResult]:
     """Estimate every pair with the estimator ``estimator_for(object)``.
 
@@ -75,7 +76,10 @@ def run_pairs(
             if the backbone has one, else a 128-px lit :class:`~gen2sm.data.synthetic.Renderer`.
         on_result: called after every pair (e.g. to save progress).
         known_query_elevation: start the search at the query's true (looked-at) elevation, as the
-            official code starts from an elevation estimate; otherwise the search scans elevations.
+            official code starts from an elevation estimate; otherwise the search scans elevations
+            (or the estimator's elevation estimator supplies it).
+        known_reference_elevation: give the reference its true (looked-at) elevation; ``False``:
+            the estimator's elevation estimator must supply it (``elevation=one2345``).
     """
     results: list[PairResult] = []
     for (obj, ref_vp), group in groupby(pairs, key=lambda p: (p.object, p.reference)):
@@ -90,7 +94,8 @@ def run_pairs(
             renderer = Renderer(load_mesh(obj), size=128)
         reference = load_view(renderer.render(*ref_vp))
         # The method needs the elevation of the looked-at reference camera (known here from the pose).
-        reference = reference.with_elevation(reference.meta["looked_at_viewpoint"]["elevation"])
+        if known_reference_elevation:
+            reference = reference.with_elevation(reference.meta["looked_at_viewpoint"]["elevation"])
         state = est.prepare_reference(reference)
         for pair in group:
             query = load_view(renderer.render(*pair.query))
