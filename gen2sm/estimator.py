@@ -53,10 +53,14 @@ class PoseEstimate:
         azimuth: query camera azimuth relative to the reference, degrees in [0, 360).
         rotation: ``(3, 3)`` float64, reference-camera → query-camera coordinates (OpenCV), look-at
             warps undone (:func:`gen2sm.geometry.relative_rotation`).
-        score: the final strategy's loss for the returned candidate (lower is better).
+        score: the score's loss **at the returned pose**, over all its terms (e.g. every
+            intermediate view) with the search stage's fixed noise, so that scores compare across
+            queries and candidates (lower is better).
+        search_loss: the loss the final strategy recorded for it (for ``sgd``: the pre-step loss of
+            its last step, on that step's terms and with the refinement's noise).
         reference_elevation: the reference elevation used, degrees.
         trace: every candidate evaluated, in order.
-        rows: denoiser rows spent on this query.
+        rows: denoiser rows spent on this query (the search's and the final scoring's).
         seconds: wall-clock time of the estimate.
         d_radius: refined radius delta (a nuisance parameter).
         initial_elevation: the query elevation the search started from (given or estimated), or
@@ -76,6 +80,7 @@ class PoseEstimate:
     d_radius: float = 0.0
     initial_elevation: float | None = None
     elevations: dict = dataclasses.field(default_factory=dict)
+    search_loss: float | None = None
 
     def to_dict(self, trace: bool = False) -> dict[str, Any]:
         """JSON-serialisable form (the trace only if asked)."""
@@ -84,6 +89,7 @@ class PoseEstimate:
             "azimuth": self.azimuth,
             "rotation": self.rotation.tolist(),
             "score": self.score,
+            "search_loss": self.search_loss,
             "reference_elevation": self.reference_elevation,
             "rows": self.rows,
             "seconds": self.seconds,
@@ -240,6 +246,11 @@ class Gen2SM:
         initial = None if found is None else float(found.elevation)
         objective = self.score.objective(self.backbone, state, query)
         result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
+        rows0 = objective.rows
+        with torch.no_grad():  # the score at the returned pose, on every term, with the search stage's noise
+            final = objective(torch.tensor([result.elevation], dtype=torch.float64), torch.tensor([result.azimuth], dtype=torch.float64),
+                              torch.tensor([result.d_radius], dtype=torch.float64))
+        score_at_pose = float(torch.as_tensor(final).reshape(-1)[0])
         rotation = geometry.relative_rotation(
             state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect
         )
@@ -247,15 +258,16 @@ class Gen2SM:
             elevation=result.elevation,
             azimuth=result.azimuth,
             rotation=rotation,
-            score=result.loss,
+            score=score_at_pose,
             reference_elevation=state.elevation,
             trace=result.trace,
-            rows=result.rows,
+            rows=result.rows + (objective.rows - rows0),
             seconds=time.perf_counter() - start,
             d_radius=result.d_radius,
             initial_elevation=initial,
             elevations={"reference": dict(state.info.get("elevation") or {"elevation": state.elevation, "method": "view"}),
                         "query": None if found is None else found.to_dict()},
+            search_loss=result.loss,
         )
 
     def estimate_many(

@@ -38,6 +38,7 @@ def test_elevation_benchmark_prints_its_figures(capsys, tmp_path):
     assert json.loads((tmp_path / "e.json").read_text())["elevation"]["images"] == 1
 
 
+@pytest.mark.slow
 def test_accuracy_benchmark_no_elevations_mode(tmp_path, capsys):
     import json
 

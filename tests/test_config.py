@@ -47,7 +47,8 @@ def test_light_preset_and_overrides_reach_the_objects():
 
 
 def test_score_groups_set_their_learning_rate():
-    assert instantiate_node(compose("paper", ["score=one_side"]), "search", SearchStrategy).strategies[1].lr == 89600.0
+    # one_side brings its own search (grid ▸ cma ▸ sgd, issue 11): its SGD is the last stage
+    assert instantiate_node(compose("paper", ["score=one_side"]), "search", SearchStrategy).strategies[-1].lr == 89600.0
     s = instantiate_node(compose("paper", ["score=two_side_paper"]), "score", Score)
     assert s.directions == "query_to_view" and s.directions_refine == "both"
     assert isinstance(instantiate_node(compose("paper", ["score=one_side"]), "score", Score), OneSideScore)

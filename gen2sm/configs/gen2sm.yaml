@@ -6,9 +6,9 @@
 defaults:
   - _self_
   - backbone: zero123_105000
-  - score: two_side
-  - search: grid_sgd
+  - search: grid_sgd    # before score: a score may choose the search it needs (score/one_side.yaml)
   - elevation: given
+  - score: two_side
   - preset: paper
 
 n_views: 64            # N, intermediate views (two-side score)

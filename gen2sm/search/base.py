@@ -153,6 +153,9 @@ class Candidate:
     elevation: float | None
     azimuth: float = 0.0
     d_radius: float = 0.0
+    #: other promising ``(elevation, azimuth)`` viewpoints a previous stage found, best first (e.g.
+    #: a near-symmetric object's second basin), which a refinement may also start from
+    alternatives: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         check_finite([self.azimuth, self.d_radius], "candidate")
@@ -192,6 +195,7 @@ class SearchResult:
         trace: every evaluation, in order.
         rows: denoiser rows spent.
         d_radius: chosen radius delta (a nuisance parameter of refinement).
+        alternatives: other promising viewpoints, best first (:attr:`Candidate.alternatives`).
     """
 
     elevation: float
@@ -200,11 +204,12 @@ class SearchResult:
     trace: list[Evaluation] = dataclasses.field(default_factory=list)
     rows: int = 0
     d_radius: float = 0.0
+    alternatives: list[tuple[float, float]] = dataclasses.field(default_factory=list)
 
     @property
     def candidate(self) -> Candidate:
-        """The chosen viewpoint as a :class:`Candidate`."""
-        return Candidate(self.elevation, self.azimuth, self.d_radius)
+        """The chosen viewpoint as a :class:`Candidate` (with the alternatives)."""
+        return Candidate(self.elevation, self.azimuth, self.d_radius, tuple(self.alternatives))
 
 
 class SearchStrategy(ABC):

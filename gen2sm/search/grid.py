@@ -25,6 +25,7 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
+from gen2sm._checks import check_positive_int
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchObjective, SearchStrategy
 
 __all__ = ["GridSearch", "SCHEDULES"]
@@ -51,6 +52,22 @@ SCHEDULES: dict[str, dict[str, Any]] = {
 }
 
 
+def _alternatives(cache: dict[tuple[float, float], float], elevation: float, azimuth: float, k: int,
+                  separation: float) -> list[tuple[float, float]]:
+    """Up to ``k`` evaluated viewpoints, best first, each at least ``separation`` degrees of azimuth from the
+    chosen one and from each other (other basins: a near-symmetric object's mirror pose)."""
+    def far(a: float, b: float) -> bool:
+        return abs((a - b + 180.0) % 360.0 - 180.0) >= separation
+
+    out: list[tuple[float, float]] = []
+    for (e, a), _ in sorted(cache.items(), key=lambda item: item[1]):
+        if len(out) >= k:
+            break
+        if far(a, azimuth) and all(far(a, b) for _, b in out):
+            out.append((float(e), float(a) % 360.0))
+    return out
+
+
 def _key(elevation: float, azimuth: float) -> tuple[float, float]:
     return (round(float(elevation), 6), round(float(azimuth) % 360.0, 6) % 360.0)
 
@@ -70,6 +87,11 @@ class GridSearch(SearchStrategy):
         refine_all_elevations: run the azimuth rounds at every coarse elevation and choose the
             elevation afterwards (more robust when the loss valley runs diagonally; costs
             ``len(azimuth_rounds) * 4`` candidates per extra elevation). Official: ``False``.
+        keep: how many viewpoints the result carries: the chosen one plus up to ``keep - 1``
+            :attr:`~gen2sm.search.SearchResult.alternatives` (the best evaluated ones at least
+            ``separation`` degrees of azimuth away from it and from each other), for a refinement
+            that starts from several. Nothing extra is evaluated.
+        separation: see ``keep``, degrees.
     """
 
     purpose = "search"
@@ -85,6 +107,8 @@ class GridSearch(SearchStrategy):
         final_elevation_bounds: Sequence[float] | None = None,
         uninformed_elevations: Sequence[float] | None = None,
         refine_all_elevations: bool = False,
+        keep: int = 1,
+        separation: float = 60.0,
     ) -> None:
         if schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {sorted(SCHEDULES)}, got {schedule!r}")
@@ -101,6 +125,10 @@ class GridSearch(SearchStrategy):
         self.final_elevation_bounds = tuple(float(v) for v in (final_elevation_bounds or d["final_elevation_bounds"]))
         self.uninformed_elevations = tuple(float(v) for v in (uninformed_elevations or d["uninformed_elevations"]))
         self.refine_all_elevations = bool(refine_all_elevations)
+        self.keep = check_positive_int(keep, "keep", integral_floats=False)
+        if not 0.0 < separation <= 180.0:
+            raise ValueError(f"separation must be in (0, 180] degrees, got {separation}")
+        self.separation = float(separation)
         if not 0.0 < self.azimuth_step <= 360.0:
             raise ValueError(f"azimuth_step must be in (0, 360], got {self.azimuth_step}")
         if not self.coarse_elevation_offsets:
@@ -170,5 +198,6 @@ class GridSearch(SearchStrategy):
         bar.close()
         el, loss = min(final, key=lambda item: item[1])
         return SearchResult(
-            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=objective.rows - rows0
+            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=objective.rows - rows0,
+            alternatives=_alternatives(cache, float(el), float(best_a), self.keep - 1, self.separation),
         )

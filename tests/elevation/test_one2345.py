@@ -164,6 +164,7 @@ def test_cli_elevation_prints_json(tmp_path, capsys):
     assert "unknown matcher 'orb'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_loftr_path_returns_an_angle_in_range(tmp_path):
     from kornia.feature import LoFTR
 

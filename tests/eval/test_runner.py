@@ -102,6 +102,7 @@ def test_torn_last_line_is_dropped_and_redone(dataset, tmp_path):
     assert [pair_key(r) for r in rows] == [pair_key(p) for p in read_pairs(dataset)[:2]]
 
 
+@pytest.mark.slow
 def test_two_cpu_processes_give_the_same_pairs_as_one(dataset, tmp_path):
     one = run_eval(dataset, tmp_path / "one.jsonl", "light", FAST, limit=8, progress=False)
     cmd, env = _cli("eval", dataset, "--out", tmp_path / "two.jsonl", "--config", "light", "--quiet", "--limit", 8,

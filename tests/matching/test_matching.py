@@ -81,6 +81,7 @@ def test_loftr_needs_a_local_weights_file(tmp_path):
         LoFTRMatcher(bad, variant="outdoor")
 
 
+@pytest.mark.slow
 def test_loftr_runs_on_random_weights_saved_to_a_file(tmp_path):
     from kornia.feature import LoFTR
     from safetensors.torch import save_file

@@ -1,0 +1,79 @@
+"""The bounded degree-step refinement: the same steps at any loss scale, never uphill, several starts."""
+
+import math
+
+import pytest
+import torch
+from _toy import Quadratic
+
+from gen2sm.search import Bounds, Candidate, Chain, GridSearch, TrustRegionRefine
+
+
+@pytest.mark.parametrize("scale", [1e-8, 1.0, 1e6])
+def test_converges_whatever_the_loss_scale(scale):
+    f = Quadratic(e0=33.3, a0=101.7, a=scale, b=scale)
+    res = TrustRegionRefine(iterations=20).run(f, Candidate(30.0, 97.0))
+    assert res.elevation == pytest.approx(33.3, abs=0.1) and res.azimuth == pytest.approx(101.7, abs=0.1)
+
+
+def test_identical_path_at_two_loss_scales():
+    paths = []
+    for scale in (1e-6, 1e3):
+        res = TrustRegionRefine(iterations=10).run(Quadratic(e0=40.0, a0=50.0, a=scale, b=3 * scale), Candidate(35.0, 45.0))
+        paths.append([(round(e.elevation, 9), round(e.azimuth, 9)) for e in res.trace])
+    assert paths[0] == paths[1]
+
+
+def test_steps_are_bounded_and_never_uphill():
+    f = Quadratic(e0=80.0, a0=300.0, a=1e-4, b=1e-4)
+    r = TrustRegionRefine(iterations=12, step=2.0, max_step=5.0)
+    res = r.run(f, Candidate(10.0, 0.0))
+    accepted = [e for e in res.trace]
+    best = math.inf
+    prev = (10.0, 0.0)
+    for e in accepted:
+        if e.loss < best:
+            d = math.hypot(e.elevation - prev[0], (e.azimuth - prev[1] + 180) % 360 - 180)
+            assert d <= 5.0 + 1e-9
+            best, prev = e.loss, (e.elevation, e.azimuth)
+    assert res.loss == pytest.approx(min(e.loss for e in res.trace))
+    assert res.loss <= res.trace[0].loss  # never worse than the start
+
+
+def test_elevation_stays_in_bounds():
+    res = TrustRegionRefine(iterations=10).run(Quadratic(e0=80.0, a0=0.0), Candidate(55.0, 0.0), Bounds((-10.0, 60.0)))
+    assert res.elevation <= 60.0
+
+
+class TwoBasins:
+    """A wide, shallow basin at azimuth 41 (where a coarse grid stops) and a narrow, deeper one at 205."""
+
+    n_terms, rows = 1, 0
+
+    def __call__(self, elevation, azimuth, d_radius=None, terms=None):
+        el, az = torch.as_tensor(elevation, dtype=torch.float64), torch.as_tensor(azimuth, dtype=torch.float64)
+        self.rows += el.numel()
+        d1 = torch.remainder(az - 41.0 + 180.0, 360.0) - 180.0
+        d2 = torch.remainder(az - 205.0 + 180.0, 360.0) - 180.0
+        return (1.0 - 0.95 * torch.exp(-(d1 / 20) ** 2) - 1.0 * torch.exp(-(d2 / 10) ** 2)) + 1e-3 * (el - 30.0) ** 2
+
+
+def test_grid_alternatives_let_the_refinement_find_the_second_basin():
+    f = TwoBasins()
+    grid = GridSearch(keep=2, separation=60.0, azimuth_rounds=())  # coarse 45° grid only: 45° beats 225° there
+    coarse = grid.run(f, Candidate(30.0))
+    assert coarse.azimuth == pytest.approx(45.0) and coarse.alternatives and coarse.alternatives[0][1] == pytest.approx(225.0)
+    one = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=10, starts=1)]).run(f, Candidate(30.0))
+    two = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=10, starts=2)]).run(f, Candidate(30.0))
+    assert one.azimuth == pytest.approx(41.0, abs=0.5) and two.azimuth == pytest.approx(205.0, abs=0.5)
+
+
+def test_bad_settings():
+    with pytest.raises(ValueError, match="min_step <= step <= max_step"):
+        TrustRegionRefine(step=10.0, max_step=5.0)
+    with pytest.raises(ValueError, match="starts must be a positive integer"):
+        TrustRegionRefine(starts=0)
+    with pytest.raises(ValueError, match="needs an initial elevation"):
+        TrustRegionRefine().run(Quadratic(), Candidate(None))
+    with pytest.raises(ValueError, match="keep must be a positive integer"):
+        GridSearch(keep=0)
