@@ -188,10 +188,13 @@ class Gen2SM:
         """The elevation used for ``view`` (its own, else estimated, else ``None`` for a query with ``given``)."""
         if view.elevation is not None:
             return ElevationEstimate(float(view.elevation), "view")
-        if not self.elevation.estimates and role == "query":
-            return None
         if not self.elevation.estimates:
-            return self.elevation.estimate(self.backbone, view)  # a configured fixed elevation, or the error
+            try:
+                return self.elevation.estimate(self.backbone, view)  # a configured fixed elevation
+            except ValueError:
+                if role == "query":
+                    return None  # the grid scans its fixed elevations
+                raise
         found = self.elevation.estimate(self.backbone, view, progress=self.progress)
         check_elevation(found.elevation, f"estimated {role} elevation")
         return found

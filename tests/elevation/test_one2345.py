@@ -182,3 +182,16 @@ def test_loftr_path_returns_an_angle_in_range(tmp_path):
         warnings.simplefilter("ignore", RuntimeWarning)  # random weights may match nothing: the fallback
         found = est.estimate(OracleBackbone("procedural:200001"), view)
     assert 0.0 <= found.elevation <= 89.0 and found.details["matcher"] == "loftr"
+
+
+def test_a_configured_fixed_elevation_also_starts_the_query():
+    from gen2sm import Gen2SM
+    from tests._toy import ToyBackbone, toy_view
+
+    base = ["score=one_side", "search=grid", "progress=false"]
+    est = Gen2SM.from_config("light", [*base, "elevation.elevation=33"], backbone=ToyBackbone())
+    state = est.prepare_reference(toy_view(30.0, 0.0))
+    assert state.elevation == 33.0 and state.info["elevation"]["method"] == "given"
+    assert est.estimate(state, toy_view(20.0, 40.0)).initial_elevation == 33.0
+    plain = Gen2SM.from_config("light", base, backbone=ToyBackbone())
+    assert plain.estimate(plain.prepare_reference(toy_view(30.0, 0.0, known_elevation=30.0)), toy_view(20.0, 40.0)).initial_elevation is None
