@@ -37,7 +37,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_finite
 
-__all__ = ["View", "load_view", "read_image", "look_at_warp", "look_at_homography", "score_image", "generation_thumbnail", "META_KEY"]
+__all__ = ["View", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image", "generation_thumbnail", "META_KEY"]
 
 #: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose).
 META_KEY = "gen2sm"
@@ -293,15 +293,25 @@ def look_at_warp(
         ``(warp (S, S, 3) uint8, warp_mask (S, S) uint8, rect (3, 3) float64, bbox)`` with
         ``S = int(max(w, h) * (1 + 2 margin))``.
     """
+    return look_at_warp_and_camera(rgb, mask, K, margin=margin, exact=exact)[:4]
+
+
+def look_at_warp_and_camera(
+    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False, size: int | None = None
+) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray]:
+    """:func:`look_at_warp` plus the looked-at camera's ``(3, 3)`` intrinsics, in pixels of the warp resized to ``size``
+    (default: the warp's own side ``S``)."""
     composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
-    H, _, rect, bbox, side = look_at_homography(mask, K, margin=margin, exact=exact)
+    H, K_new, rect, bbox, side = look_at_homography(mask, K, margin=margin, exact=exact)
     warp = cv2.warpPerspective(
         composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255)
     )
     warp_mask = cv2.warpPerspective(
         mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
     )
-    return warp, warp_mask, rect, bbox
+    K_out = K_new.copy()
+    K_out[:2] *= (side if size is None else size) / side
+    return warp, warp_mask, rect, bbox, K_out
 
 
 def _to_tensor(a: np.ndarray) -> torch.Tensor:
@@ -414,10 +424,7 @@ def load_view(
     if Km[0, 0] <= 0 or Km[1, 1] <= 0:
         raise ValueError(f"K must have positive focal lengths, got fx={Km[0, 0]}, fy={Km[1, 1]}")
 
-    warp, warp_mask, rect, bbox = look_at_warp(rgb, m, Km, margin=margin, exact=exact_look_at)
-    _, K_new, _, _, side = look_at_homography(m, Km, margin=margin, exact=exact_look_at)
-    K_image = K_new.copy()
-    K_image[:2] *= size / side
+    warp, warp_mask, rect, bbox, K_image = look_at_warp_and_camera(rgb, m, Km, margin=margin, exact=exact_look_at, size=size)
     if "pose" in meta_all:
         meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect)
     out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)

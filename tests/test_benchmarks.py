@@ -56,3 +56,38 @@ def test_accuracy_benchmark_runs_every_track_kind(tmp_path, capsys):
         s, changes = v["summary"], [p["viewpoint_change"] for p in v["pairs"]]
         assert s["no_change_median"] == pytest.approx(sorted(changes)[len(changes) // 2])
         assert s["no_change_acc30"] == sum(c < 30 for c in changes) / len(changes)
+
+
+# The no-elevation modes of the benchmarks: nobody knows any elevation.
+
+def test_run_pairs_without_a_reference_elevation_needs_an_estimator():
+    from gen2sm import Gen2SM
+    from gen2sm.data.pairs import synthetic_pairs
+    from gen2sm.eval.synthetic import run_pairs
+
+    pairs = synthetic_pairs(["procedural:0"], 1, seed=3)
+    base = ["backbone=oracle", "backbone.mesh=procedural:0", "score=one_side", "search=grid", "progress=false"]
+    with pytest.raises(ValueError, match="unknown"):
+        run_pairs(pairs, lambda obj: Gen2SM.from_config("light", base), known_reference_elevation=False)
+    res = run_pairs(pairs, lambda obj: Gen2SM.from_config("light", [*base, "elevation=one2345", "elevation.repeats=1"]),
+                    known_reference_elevation=False)
+    assert len(res) == 1 and res[0].rotation_error < 30.0
+
+
+def test_elevation_benchmark_prints_its_figures(capsys, tmp_path):
+    import json
+
+    load("elevation_accuracy").main(["--objects", "procedural:1", "--views", "1", "--json", str(tmp_path / "e.json")])
+    out = capsys.readouterr().out
+    assert "1 images: one2345 median" in out and "constant 30°" in out
+    assert json.loads((tmp_path / "e.json").read_text())["elevation"]["images"] == 1
+
+
+@pytest.mark.slow
+def test_accuracy_benchmark_no_elevations_mode(tmp_path, capsys):
+    import json
+
+    load("accuracy").main(["--tracks", "d", "--objects", "1", "--queries", "1", "--n-views", "2", "--samples", "1",
+                           "--strengths", "0", "--methods", "one_side", "--no-elevations", "--out", str(tmp_path)])
+    runs = json.loads((tmp_path / "results.json").read_text())
+    assert runs["meta"]["args"]["no_elevations"] is True and set(runs["runs"]) == {"d0/one_side"}

@@ -298,14 +298,11 @@ class OracleBackbone(NovelViewBackbone):
         image's pixel intrinsics (the looked-at camera's, scaled to ``image_size``) as nested lists.
         """
         from gen2sm import geometry
-        from gen2sm.images import look_at_homography, look_at_warp, score_image
+        from gen2sm.images import look_at_warp_and_camera, score_image
 
         render = self._renderer.render(elevation, azimuth, radius)
         self.renders += 1
-        warp, _, rect, _ = look_at_warp(render.image, render.mask, render.K)
-        _, K_new, _, _, side = look_at_homography(render.mask, render.K)
-        K_image = K_new.copy()
-        K_image[:2] *= self.image_size / side
+        warp, _, rect, _, K_image = look_at_warp_and_camera(render.image, render.mask, render.K, size=self.image_size)
         el, az = geometry.rotation_to_viewpoint(rect @ torch.from_numpy(render.pose[:3, :3]))
         return score_image(warp, self.image_size), (float(el), float(az)), K_image.tolist()
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from gen2sm.data.pose_pairs import ObjectViews, PosePair, sample_pairs
 
-__all__ = ["KINDS", "detect_kind", "read_dataset", "dataset_pairs", "pair_to_dict", "pair_from_dict", "load_views"]
+__all__ = ["KINDS", "detect_kind", "read_dataset", "dataset_pairs", "pair_to_dict", "pair_from_dict", "load_views", "load_pair_view"]
 
 KINDS = ("gso", "navi", "folder")
 
@@ -108,28 +108,33 @@ def pair_from_dict(d: dict[str, Any]) -> PosePair:
     )
 
 
-def load_views(pair: PosePair, known_elevations: bool = True) -> tuple[Any, Any]:
-    """The pair's reference and query as :class:`gen2sm.images.View` s (masks, K, and the elevations if known and wanted).
+def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True) -> Any:
+    """One image of a pair (``side``: ``"reference"`` or ``"query"``) as a :class:`gen2sm.images.View`.
 
-    Where the dataset knows the elevations (a z-up frame), each view gets its pose in
+    Where the dataset knows the elevations (a z-up frame), the view gets its pose in
     ``meta["pose"]``, so it knows its **looked-at** viewpoint (``meta["looked_at_viewpoint"]``, what
     the method estimates), and with ``known_elevations`` that looked-at elevation is set as the
     view's elevation; otherwise none is set (an elevation estimator must supply it).
 
     Raises:
-        ValueError: a missing or unreadable image or mask, or an image whose object is too small.
+        ValueError: a bad ``side``, a missing or unreadable image or mask, or an image whose object is too small.
     """
     from gen2sm.images import load_view
 
-    def one(path, mask, K, elevation, pose):
-        if not Path(path).is_file():
-            raise ValueError(f"{pair.object}: image {path} is missing")
-        meta = {"pose": np.asarray(pose).tolist()} if elevation is not None and pose is not None else None
-        view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta)
-        if known_elevations and elevation is not None:
-            looked_at = view.meta.get("looked_at_viewpoint")
-            view = view.with_elevation(float(looked_at["elevation"]) if looked_at else float(elevation))
-        return view
+    if side not in ("reference", "query"):
+        raise ValueError(f"side must be 'reference' or 'query', got {side!r}")
+    path, mask, K = getattr(pair, side), getattr(pair, f"{side}_mask"), getattr(pair, f"{side}_K")
+    elevation, pose = getattr(pair, f"{side}_elevation"), getattr(pair, f"{side}_pose")
+    if not Path(path).is_file():
+        raise ValueError(f"{pair.object}: image {path} is missing")
+    meta = {"pose": np.asarray(pose).tolist()} if elevation is not None and pose is not None else None
+    view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta)
+    if known_elevations and elevation is not None:
+        looked_at = view.meta.get("looked_at_viewpoint")
+        view = view.with_elevation(float(looked_at["elevation"]) if looked_at else float(elevation))
+    return view
 
-    return (one(pair.reference, pair.reference_mask, pair.reference_K, pair.reference_elevation, pair.reference_pose),
-            one(pair.query, pair.query_mask, pair.query_K, pair.query_elevation, pair.query_pose))
+
+def load_views(pair: PosePair, known_elevations: bool = True) -> tuple[Any, Any]:
+    """The pair's reference and query as :class:`gen2sm.images.View` s (:func:`load_pair_view`)."""
+    return load_pair_view(pair, "reference", known_elevations), load_pair_view(pair, "query", known_elevations)

@@ -216,7 +216,7 @@ def run_eval(
     from tqdm.auto import tqdm
 
     from gen2sm.config import compose
-    from gen2sm.data.datasets import load_views
+    from gen2sm.data.datasets import load_pair_view
     from gen2sm.estimator import Gen2SM
 
     out = Path(out)
@@ -282,10 +282,10 @@ def run_eval(
             _append(handle, {**header0, "model": first})
         for group in todo:
             est = estimator(group[0].source)
-            ref_view, _ = load_views(group[0], known_elevations)
+            ref_view = load_pair_view(group[0], "reference", known_elevations)  # the same image for the whole group
             state = est.prepare_reference(ref_view)
             for pair in group:
-                ref_view, query_view = load_views(pair, known_elevations)
+                query_view = load_pair_view(pair, "query", known_elevations)
                 pose = est.estimate(state, query_view)
                 row = _pair_row(pair, ref_view, query_view, pose, rank)
                 _append(handle, row)
