@@ -7,6 +7,15 @@ per query). Example (the full-size run of the end-to-end test)::
         --queries 4 -- backbone.lighting=lit
 
 Anything after ``--`` is passed to ``Gen2SM.from_config`` as overrides (e.g. ``score=one_side``).
+An object ``pybullet:PATH`` is a mesh file of ``pybullet_data`` (e.g. ``pybullet:bunny.obj``,
+``pybullet:lego/lego.obj``). Issue 11's acceptance runs (held-out objects, rolled queries, views
+from below)::
+
+    python benchmarks/oracle_accuracy.py --preset light --seed 1 --queries 4 --reference-elevation 5 45 \
+        --objects procedural:620000 procedural:620001 procedural:620002 pybullet:bunny.obj \
+        pybullet:teddy2_VHACD_CHs.obj pybullet:objects/mug.obj pybullet:lego/lego.obj -- n_views=16 backbone.latent_scale=0.1
+    python benchmarks/oracle_accuracy.py ... --query-elevation -45 75 --query-roll -45 45 --known-query-elevation \
+        -- score=one_side roll=grid search.strategies.grid.schedule=sphere
 """
 
 from __future__ import annotations
@@ -20,7 +29,16 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
-from gen2sm.eval.synthetic import run_oracle_pairs, summarize  # noqa: E402
+from gen2sm.eval.synthetic import chance_baseline, no_change_errors, run_oracle_pairs, summarize  # noqa: E402
+
+
+def _object(name: str) -> str:
+    """A mesh name, with ``pybullet:PATH`` resolved to a file of ``pybullet_data``."""
+    if not name.startswith("pybullet:"):
+        return name
+    import pybullet_data
+
+    return os.path.join(pybullet_data.getDataPath(), name[len("pybullet:"):])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -35,21 +53,38 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--queries", type=int, default=4, help="queries per object")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--reference-elevation", type=float, nargs=2, default=(15.0, 45.0), metavar=("LO", "HI"))
+    p.add_argument("--query-elevation", type=float, nargs=2, default=(0.0, 60.0), metavar=("LO", "HI"))
+    p.add_argument("--query-roll", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="turn each query camera about its optical axis by a roll uniform in [LO, HI] (use with roll=grid)")
+    p.add_argument("--known-query-elevation", action="store_true",
+                   help="start the search at the query's true elevation (default: the grid scans elevations)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    pairs = synthetic_pairs(args.objects, args.queries, seed=args.seed)
-    results = run_oracle_pairs(pairs, preset=args.preset, overrides=overrides)
+    objects = [_object(o) for o in args.objects]
+    pairs = synthetic_pairs(objects, args.queries, seed=args.seed, reference_elevation=tuple(args.reference_elevation),
+                            query_elevation=tuple(args.query_elevation),
+                            query_roll=None if args.query_roll is None else tuple(args.query_roll))
     print(f"preset={args.preset} overrides={overrides}")
-    print(f"{'object':>14} {'ref(el,az)':>14} {'query(el,az)':>14} {'d_az':>6} {'err_rot':>8} {'err_el':>7} {'err_az':>7} {'rows':>6} {'s':>6}")
-    for r in results:
+    print(f"{'object':>14} {'ref(el,az)':>14} {'query(el,az)':>14} {'roll':>6} {'d_az':>6} {'err_rot':>8} {'err_el':>7} "
+          f"{'err_az':>7} {'err_roll':>8} {'rows':>6} {'s':>6}", flush=True)
+
+    def line(r) -> None:
         pr = r.pair
         print(
-            f"{pr.object:>14} {pr.reference[0]:6.1f},{pr.reference[1]:6.1f} {pr.query[0]:6.1f},{pr.query[1]:6.1f} "
-            f"{pr.azimuth_difference:6.1f} {r.rotation_error:8.2f} {r.elevation_error:7.2f} {r.azimuth_error:7.2f} "
-            f"{r.rows:6d} {r.seconds:6.1f}"
+            f"{os.path.basename(pr.object):>14} {pr.reference[0]:6.1f},{pr.reference[1]:6.1f} {pr.query[0]:6.1f},{pr.query[1]:6.1f} "
+            f"{pr.query_roll:6.1f} {pr.azimuth_difference:6.1f} {r.rotation_error:8.2f} {r.elevation_error:7.2f} "
+            f"{r.azimuth_error:7.2f} {r.roll_error:8.2f} {r.rows:6d} {r.seconds:6.1f}", flush=True
         )
+
+    results = run_oracle_pairs(pairs, preset=args.preset, overrides=overrides, on_result=line,
+                               known_query_elevation=args.known_query_elevation)
     s = summarize(results)
     print("summary: " + ", ".join(f"{k}={v:.3g}" for k, v in s.items()))
+    chance, p_value = chance_baseline(results, threshold=5.0)
+    still = sorted(no_change_errors(results))
+    print(f"baselines on the same pairs: random azimuth acc@5 = {chance:.3g} (p of the estimate's acc@5 against it: {p_value:.2g}); "
+          f"no change median = {still[len(still) // 2]:.3g}°, max = {still[-1]:.3g}°")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ one-side, a gradient the rows of its forward pass) and prints, per configuration
 search, of the refinement, in all, and the rotation error of that one query (not an accuracy
 figure: one pair). Example::
 
-    python benchmarks/rows_per_query.py --presets paper light --searches grid_sgd grid_trust
+    python benchmarks/rows_per_query.py --presets paper light --searches grid_sgd grid_cma_sgd grid_trust
 """
 
 from __future__ import annotations
@@ -35,10 +35,10 @@ def rows(preset: str, score: str, search: str | None) -> dict:
     state = est.prepare_reference(ref)
     pose = est.estimate(state, query)
     refine = sum(1 for e in pose.trace if not e.stage.startswith(("grid", "cma")))
-    truth = geometry.relative_rotation(ref.elevation, query.meta["looked_at_viewpoint"]["elevation"],
-                                       (query.meta["looked_at_viewpoint"]["azimuth"] - ref.meta["looked_at_viewpoint"]["azimuth"]) % 360,
-                                       ref.rect, query.rect)
-    return {"preset": preset, "score": score, "search": search or "(its default)", "rows": pose.rows,
+    R_ref, R_query = (torch.tensor(v.meta["pose"], dtype=torch.float64)[:3, :3] for v in (ref, query))
+    truth = R_query @ R_ref.T  # the renders' true cameras
+    chosen = "+".join(type(s).__name__ for s in est.search.strategies)
+    return {"preset": preset, "score": score, "search": search or f"default ({chosen})", "rows": pose.rows,
             "candidates": len(pose.trace), "refine_evaluations": refine,
             "error": float(geometry.rotation_error(pose.rotation, truth))}
 
@@ -47,9 +47,11 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", nargs="+", default=["paper", "light"])
     ap.add_argument("--scores", nargs="+", default=["two_side", "one_side"])
-    ap.add_argument("--searches", nargs="+", default=["default", "grid_trust"])
+    ap.add_argument("--searches", nargs="+", default=["grid_sgd", "grid_cma_sgd", "grid_trust"],
+                    help="search configs ('default': the preset's and score's own)")
+    ap.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     args = ap.parse_args(argv)
-    torch.set_num_threads(min(2, os.cpu_count() or 1))
+    torch.set_num_threads(args.threads)
     print(f"{'preset':>7} {'score':>9} {'search':>14} {'rows/query':>11} {'candidates':>11} {'refine evals':>13} {'error (1 pair)':>15}")
     for preset in args.presets:
         for score in args.scores:

@@ -90,7 +90,7 @@ def _truth(reference: Any, query: Any) -> torch.Tensor:
 
 def trivial_baselines(
     reference_elevation: float, query_elevation: float, reference_rect: torch.Tensor, query_rect: torch.Tensor,
-    truth: torch.Tensor, n_azimuths: int = 720,
+    truth: torch.Tensor, n_azimuths: int = 720, upright: str = "looked_at",
 ) -> dict[str, Any]:
     """The errors a model-free guess gets on the pair: "no change" and a random azimuth.
 
@@ -98,13 +98,16 @@ def trivial_baselines(
       reference's elevation): the rotation error of that guess, degrees;
     * ``random_azimuth`` — the query's true elevation with a uniformly random azimuth: the median
       rotation error and the probability of landing within 15° and 30° (``n_azimuths`` even steps).
+
+    ``upright`` reads the guessed viewpoints into rotations as the estimator does
+    (:func:`gen2sm.geometry.camera_rotation`).
     """
     from gen2sm import geometry
 
-    still = geometry.relative_rotation(reference_elevation, reference_elevation, 0.0, reference_rect, query_rect)
+    still = geometry.relative_rotation(reference_elevation, reference_elevation, 0.0, reference_rect, query_rect, upright=upright)
     az = torch.arange(n_azimuths, dtype=torch.float64) * (360.0 / n_azimuths)
     R = geometry.relative_rotation(torch.full_like(az, reference_elevation), torch.full_like(az, query_elevation), az,
-                                   reference_rect, query_rect)
+                                   reference_rect, query_rect, upright=upright)
     err = geometry.rotation_error(R, truth.expand(n_azimuths, 3, 3))
     return {
         "no_change": float(geometry.rotation_error(still, truth)),
@@ -145,7 +148,7 @@ def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, over
     q_true = query.meta["looked_at_viewpoint"]
     true_az = float((q_true["azimuth"] - reference.meta["looked_at_viewpoint"]["azimuth"]) % 360.0)
     estimate_seconds = time.perf_counter() - start
-    baselines = trivial_baselines(state.elevation, float(q_true["elevation"]), reference.rect, query.rect, truth)
+    baselines = trivial_baselines(state.elevation, float(q_true["elevation"]), reference.rect, query.rect, truth, upright=est.upright)
     result = {
         "reference": "reference.png", "query": "query.png", "pair": {k: list(v) if isinstance(v, tuple) else v for k, v in DEMO_PAIR.items()},
         "estimate": {"elevation": pose.elevation, "azimuth": pose.azimuth},

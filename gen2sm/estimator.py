@@ -40,6 +40,7 @@ from gen2sm.images import View, load_view
 from gen2sm.scores.base import Score
 from gen2sm.scores.state import ReferenceState
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchStrategy
+from gen2sm.search.roll import RollSearch
 
 __all__ = ["Gen2SM", "PoseEstimate"]
 
@@ -67,6 +68,9 @@ class PoseEstimate:
             ``None`` (the grid's fixed scan).
         elevations: how each elevation was had: ``{"reference": {...}, "query": {...}}`` with the
             :class:`gen2sm.elevation.ElevationEstimate` fields (``method`` ``"view"`` when the view carried it).
+        roll: the query camera's estimated roll about its optical axis, degrees (the convention of
+            :meth:`gen2sm.data.synthetic.Renderer.render`; the query was scored as
+            ``load_view(..., roll=-roll)``); 0 unless the roll search is on (:mod:`gen2sm.search.roll`).
     """
 
     elevation: float
@@ -81,6 +85,7 @@ class PoseEstimate:
     initial_elevation: float | None = None
     elevations: dict = dataclasses.field(default_factory=dict)
     search_loss: float | None = None
+    roll: float = 0.0
 
     def to_dict(self, trace: bool = False) -> dict[str, Any]:
         """JSON-serialisable form (the trace only if asked)."""
@@ -97,6 +102,7 @@ class PoseEstimate:
             "d_radius": self.d_radius,
             "initial_elevation": self.initial_elevation,
             "elevations": self.elevations,
+            "roll": self.roll,
         }
         if trace:
             out["trace"] = [e.to_dict() for e in self.trace]
@@ -115,6 +121,10 @@ class Gen2SM:
         config: the composed configuration this estimator was built from, if any (kept for records).
         elevation: the estimator of unknown elevations (default :class:`gen2sm.elevation.GivenElevation`:
             none are estimated; module docstring).
+        upright: how the estimated viewpoints' roll is read into the rotation
+            (:func:`gen2sm.geometry.camera_rotation`): ``"looked_at"`` (official: the looked-at camera
+            has no roll) or ``"image"`` (the original images are upright: exact for renders).
+        roll: search the query's in-plane roll too (:class:`gen2sm.search.RollSearch`), or ``None``.
     """
 
     def __init__(
@@ -126,6 +136,8 @@ class Gen2SM:
         progress: bool = True,
         config: Any = None,
         elevation: ElevationEstimator | None = None,
+        upright: str = "looked_at",
+        roll: RollSearch | None = None,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
             raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
@@ -137,7 +149,12 @@ class Gen2SM:
         if not isinstance(elevation, ElevationEstimator):
             raise ValueError(f"elevation must be an ElevationEstimator, got {type(elevation).__name__}")
         self.backbone, self.score, self.search, self.bounds = backbone, score, search, bounds
+        if upright not in geometry.UPRIGHT_MODELS:
+            raise ValueError(f"upright must be one of {geometry.UPRIGHT_MODELS}, got {upright!r}")
+        if roll is not None and not isinstance(roll, RollSearch):
+            raise ValueError(f"roll must be a RollSearch or None, got {type(roll).__name__}")
         self.progress, self.config, self.elevation = bool(progress), config, elevation
+        self.upright, self.roll = upright, roll
 
     @classmethod
     def from_config(
@@ -166,8 +183,10 @@ class Gen2SM:
         score = instantiate_node(cfg, "score", Score)
         search = instantiate_node(cfg, "search", SearchStrategy)
         elevation = instantiate_node(cfg, "elevation", ElevationEstimator) if cfg.get("elevation") is not None else None
+        roll = instantiate_node(cfg, "roll", RollSearch) if cfg.get("roll") else None
         lo, hi = cfg.get("bounds", {}).get("elevation", (-90.0, 90.0))
-        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", True)), cfg, elevation)
+        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", True)), cfg, elevation,
+                   upright=str(cfg.get("upright", "looked_at")), roll=roll)
 
     # -- elevation ---------------------------------------------------------------------------------
     def estimate_elevation(self, view: View | Any) -> ElevationEstimate:
@@ -247,15 +266,24 @@ class Gen2SM:
         start = time.perf_counter()
         found = self._elevation_of(query, "query")
         initial = None if found is None else float(found.elevation)
-        objective = self.score.objective(self.backbone, state, query)
-        result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
+        if self.roll is None:
+            objective = self.score.objective(self.backbone, state, query)
+            result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
+            deroll = 0.0
+        else:
+            result = self.roll.run(lambda rho: self.score.objective(self.backbone, state, query.rolled(rho)), self.search,
+                                   Candidate(initial, 0.0), self.bounds, progress=self.progress)
+            deroll = result.roll
+            query = query.rolled(deroll)
+            objective = self.score.objective(self.backbone, state, query)
         rows0 = objective.rows
         with torch.no_grad():  # the score at the returned pose, on every term, with the search stage's noise
             final = objective(torch.tensor([result.elevation], dtype=torch.float64), torch.tensor([result.azimuth], dtype=torch.float64),
                               torch.tensor([result.d_radius], dtype=torch.float64))
         score_at_pose = float(torch.as_tensor(final).reshape(-1)[0])
         rotation = geometry.relative_rotation(
-            state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect
+            state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect, upright=self.upright,
+            query_roll=query.roll, reference_roll=state.reference.roll,
         )
         return PoseEstimate(
             elevation=result.elevation,
@@ -271,6 +299,7 @@ class Gen2SM:
             elevations={"reference": dict(state.info.get("elevation") or {"elevation": state.elevation, "method": "view"}),
                         "query": None if found is None else found.to_dict()},
             search_loss=result.loss,
+            roll=-deroll if deroll else 0.0,
         )
 
     def estimate_many(

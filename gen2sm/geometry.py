@@ -36,6 +36,20 @@ both images undone (§1.4):
 
 .. math:: R_{rel} = R_{rect,q}^\top\, R(\theta_q, \phi_q)\, R(\theta_r, 0)^\top\, R_{rect,r}.
 
+**Upright and roll** (:func:`camera_rotation`). The look-at warp turns an off-centre camera, which
+adds a small roll about the new optical axis that a viewpoint cannot hold. ``upright="looked_at"``
+(the official reading) ignores it; ``upright="image"`` assumes the *original* image upright (world
+up projects to image up, as for renders), solves the original camera in closed form and is exact.
+A view may also be prepared with an in-plane **roll** :math:`\rho` (:func:`gen2sm.images.load_view`:
+:math:`x_{new} = R_z(\rho)\,x_{orig}`, the content turned clockwise on the screen by :math:`\rho`);
+a camera rendered with roll :math:`\psi` (:math:`R = R_z(\psi) R(\theta, \phi)`) is undone by
+:math:`\rho = -\psi`.
+
+**Views from below.** Elevations lie in [-90°, 90°]; a negative elevation is a camera below the
+object's xy-plane, looking up, still upright. Zero123's camera vector carries the negative polar
+delta and Stable Zero123's the condition's polar angle :math:`90° - \theta` (above 90° from below;
+:mod:`gen2sm.backbones.camera`).
+
 **Rotation error** is the geodesic angle of :math:`R_{gt}^\top R_{pred}` in degrees.
 
 **Units.** Degrees at every function of this module (the user-facing unit); backbones work in
@@ -69,6 +83,8 @@ __all__ = [
     "fibonacci_viewpoints",
     "look_at_rotation",
     "relative_rotation",
+    "camera_rotation",
+    "UPRIGHT_MODELS",
     "rotation_error",
     "accuracy",
     "wrap_azimuth",
@@ -218,16 +234,22 @@ def rotation_z(angle: Any) -> torch.Tensor:
     return _axis_rotation(angle, 2, "angle")
 
 
-def fibonacci_viewpoints(n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    r"""The ``n`` intermediate viewpoints on the upper hemisphere, as the official code builds them.
+def fibonacci_viewpoints(n: int, band: Sequence[float] = (0.0, 90.0)) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""The ``n`` intermediate viewpoints on the upper hemisphere, as the official code builds them, or on a band.
 
     A Fibonacci sphere of ``2n`` points, keeping its upper half (§3.3): for :math:`k = n \ldots 2n-1`,
     :math:`z = k/n - 1`, elevation :math:`\theta = \mathrm{asin}(z)` (absolute, from 0° up to
     :math:`\mathrm{asin}(1 - 1/n)`), azimuth :math:`\phi = 360° \cdot (k\,\varphi \bmod 1)` with
     :math:`\varphi = (\sqrt5-1)/2`, relative to the reference. View ``i`` is ``k = n + i``.
 
+    Another elevation ``band`` :math:`[\theta_{lo}, \theta_{hi}]` spreads the same azimuths evenly in
+    area over it: :math:`z_i = \sin\theta_{lo} + (\sin\theta_{hi} - \sin\theta_{lo})\,i/n`; the
+    default ``(0, 90)`` is the official hemisphere exactly, ``(-90, 90)`` the whole sphere (views from
+    below, for queries from below).
+
     Args:
         n: number of intermediate views.
+        band: ``(lo, hi)`` elevations in degrees, ``-90 <= lo < hi <= 90``.
 
     Returns:
         ``(elevation, azimuth)`` in degrees, each ``float64`` of shape ``(n,)``, azimuth in [0, 360).
@@ -238,9 +260,19 @@ def fibonacci_viewpoints(n: int) -> tuple[torch.Tensor, torch.Tensor]:
         (0.9, 199.5, 62.0)
     """
     n = check_positive_int(n, "n (the number of intermediate views)", integral_floats=False)
+    try:
+        lo, hi = (float(v) for v in band)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"band must be (lo, hi) elevations in degrees, got {band!r}") from exc
+    if not (-90.0 <= lo < hi <= 90.0):
+        raise ValueError(f"band must satisfy -90 <= lo < hi <= 90 degrees, got {(lo, hi)}")
     k = torch.arange(n, 2 * n, dtype=torch.float64)
-    z = k / n - 1.0
-    elevation = torch.rad2deg(torch.asin(z))
+    if (lo, hi) == (0.0, 90.0):
+        z = k / n - 1.0  # the official values, bit for bit
+    else:
+        z_lo, z_hi = math.sin(math.radians(lo)), math.sin(math.radians(hi))
+        z = z_lo + (z_hi - z_lo) * (k - n) / n
+    elevation = torch.rad2deg(torch.asin(z.clamp(-1.0, 1.0)))
     azimuth = torch.rad2deg(torch.remainder(2.0 * math.pi * k * GOLDEN_RATIO_CONJUGATE, 2.0 * math.pi))
     return elevation, azimuth
 
@@ -284,18 +316,100 @@ def look_at_rotation(bbox: Sequence[float] | np.ndarray, K: Any, exact: bool = F
     return rotation_x(math.degrees(pitch)) @ rotation_y(-math.degrees(math.atan(u)))
 
 
+#: how the roll of an estimated camera is read (:func:`camera_rotation`)
+UPRIGHT_MODELS = ("looked_at", "image")
+
+
+def _upright_original(elevation: torch.Tensor, azimuth: torch.Tensor, rect: torch.Tensor) -> torch.Tensor:
+    r"""Rotation :math:`R_0` of the upright camera whose look-at warp ``rect`` has viewpoint ``(θ, φ)``.
+
+    With :math:`d = R_{rect}^\top e_z` (the warped optical axis in the original camera's frame) and
+    :math:`R_0 = R(\theta_0, \phi_0)`, the warped camera's direction has
+    :math:`\sin\theta = d_y\cos\theta_0 + d_z\sin\theta_0 = A\sin(\theta_0 + \beta)`
+    (:math:`A = \sqrt{d_y^2 + d_z^2}`, :math:`\beta = \mathrm{atan2}(d_y, d_z)`), and its azimuth is
+    :math:`\phi_0 + \alpha(\theta_0)`, a world-z rotation commuting with everything else.
+    """
+    d = rect[..., 2, :]
+    A = torch.sqrt(d[..., 1] ** 2 + d[..., 2] ** 2)
+    beta = torch.atan2(d[..., 1], d[..., 2])
+    th0 = torch.asin((torch.sin(torch.deg2rad(elevation)) / A).clamp(-1.0, 1.0)) - beta
+    R00 = viewpoint_to_rotation(torch.rad2deg(th0), torch.zeros_like(th0))
+    v = -(R00.transpose(-1, -2) @ d[..., None])[..., 0]  # object -> camera direction at phi0 = 0
+    alpha = torch.rad2deg(torch.atan2(v[..., 1], v[..., 0]))
+    return viewpoint_to_rotation(torch.rad2deg(th0), azimuth - alpha)
+
+
+def camera_rotation(
+    elevation: Any, azimuth: Any, rect: Any = None, roll: Any = 0.0, upright: str = "looked_at"
+) -> torch.Tensor:
+    r"""World-to-camera rotation of the **original** camera of an image whose looked-at camera has viewpoint ``(θ, φ)``.
+
+    A prepared image is the original image warped by the look-at rotation ``rect`` (after an optional
+    in-plane ``roll``: :func:`gen2sm.images.load_view`), :math:`x_{warp} = R_{rect} R_z(\rho)\,x_{orig}`.
+    An estimated viewpoint says where the warped camera looks; its **roll** about that direction is
+    a convention, ``upright``:
+
+    * ``"looked_at"`` (the official code's): the warped camera has no roll,
+      :math:`R = R_z(\rho)^\top R_{rect}^\top R(\theta, \phi)`;
+    * ``"image"``: the original image is upright (world up projects to image up, as in renders and
+      most photographs): :math:`R = R_z(\rho)^\top R_0`, with :math:`R_0` the no-roll camera whose warp by
+      ``rect`` looks in the direction ``(θ, φ)`` (solved in closed form). The warp of an off-centre
+      object then carries the small roll the no-roll viewpoint cannot represent, and a perfect
+      viewpoint gives the exact rotation.
+
+    Both agree when ``rect`` is the identity. The roll is undone in both.
+
+    Args:
+        elevation: degrees, shape ``(*)``.
+        azimuth: degrees, shape ``(*)``.
+        rect: look-at rotation of the (rolled) image, ``(*, 3, 3)``; identity if ``None``.
+        roll: in-plane roll :math:`\rho` applied before the look-at, degrees, shape ``(*)``.
+        upright: ``"looked_at"`` or ``"image"`` (:data:`UPRIGHT_MODELS`).
+
+    Returns:
+        Tensor of shape ``(*, 3, 3)``.
+    """
+    if upright not in UPRIGHT_MODELS:
+        raise ValueError(f"upright must be one of {UPRIGHT_MODELS}, got {upright!r}")
+    el = as_float_tensor(elevation, "elevation")
+    az = as_float_tensor(azimuth, "azimuth", el.dtype)
+    el, az = torch.broadcast_tensors(el, az)
+    R_rect = None
+    if rect is not None:
+        R_rect = as_float_tensor(rect, "rect", el.dtype)
+        check_shape(R_rect, (3, 3), "rect")
+    if R_rect is None:
+        R = viewpoint_to_rotation(el, az)
+    elif upright == "looked_at":
+        R = R_rect.transpose(-1, -2) @ viewpoint_to_rotation(el, az)
+    else:
+        el_b, az_b = (x.expand(R_rect.shape[:-2]) if x.ndim < R_rect.ndim - 2 else x for x in (el, az))
+        R = _upright_original(el_b, az_b, R_rect.expand(*el_b.shape, 3, 3))
+    rho = as_float_tensor(roll, "roll", R.dtype)
+    check_finite(rho.detach(), "roll")
+    if bool((rho != 0).any()):
+        R = rotation_z(rho).to(R.dtype).transpose(-1, -2) @ R
+    return R
+
+
 def relative_rotation(
     reference_elevation: Any,
     query_elevation: Any,
     query_azimuth: Any,
     reference_rect: Any = None,
     query_rect: Any = None,
+    upright: str = "looked_at",
+    query_roll: Any = 0.0,
+    reference_roll: Any = 0.0,
 ) -> torch.Tensor:
     r"""Rotation from reference-camera to query-camera coordinates (OpenCV), look-at warps undone.
 
+    :math:`R_{rel} = R_q R_r^\top` with each camera's :func:`camera_rotation` (the reference at
+    azimuth 0). With the default ``upright="looked_at"`` this is the official
     :math:`R_{rel} = R_{rect,q}^\top\,R(\theta_q, \phi_q)\,R(\theta_r, 0)^\top\,R_{rect,r}` (§1.4): the
     estimated viewpoints describe the warped (looked-at) cameras, whose rotations are then mapped back
-    to the original ones with the transposed look-at rotations.
+    to the original ones with the transposed look-at rotations. ``upright="image"`` reads the warped
+    cameras' roll from the originals being upright (exact for renders; :func:`camera_rotation`).
 
     Args:
         reference_elevation: degrees, shape ``(*)``.
@@ -303,23 +417,21 @@ def relative_rotation(
         query_azimuth: degrees, relative to the reference, shape ``(*)``.
         reference_rect: look-at rotation of the reference, ``(*, 3, 3)``; identity if ``None``.
         query_rect: look-at rotation of the query, ``(*, 3, 3)``; identity if ``None``.
+        upright: ``"looked_at"`` or ``"image"`` (:func:`camera_rotation`).
+        query_roll: the query's in-plane roll, degrees (``View.roll``; :func:`gen2sm.images.load_view`).
+        reference_roll: the reference's, degrees.
 
     Returns:
         Tensor of shape ``(*, 3, 3)``.
     """
-    Rq = viewpoint_to_rotation(query_elevation, query_azimuth)
-    Rr = viewpoint_to_rotation(reference_elevation, torch.zeros_like(as_float_tensor(reference_elevation, "e")))
-    Rr = Rr.to(Rq.dtype)
-    R = Rq @ Rr.transpose(-1, -2)
     if query_rect is not None:
-        Rq_rect = as_float_tensor(query_rect, "query_rect", R.dtype)
-        check_shape(Rq_rect, (3, 3), "query_rect")
-        R = Rq_rect.transpose(-1, -2) @ R
+        check_shape(as_float_tensor(query_rect, "query_rect"), (3, 3), "query_rect")
     if reference_rect is not None:
-        Rr_rect = as_float_tensor(reference_rect, "reference_rect", R.dtype)
-        check_shape(Rr_rect, (3, 3), "reference_rect")
-        R = R @ Rr_rect
-    return R
+        check_shape(as_float_tensor(reference_rect, "reference_rect"), (3, 3), "reference_rect")
+    Rq = camera_rotation(query_elevation, query_azimuth, query_rect, query_roll, upright)
+    ref_el = as_float_tensor(reference_elevation, "e")
+    Rr = camera_rotation(ref_el, torch.zeros_like(ref_el), reference_rect, reference_roll, upright).to(Rq.dtype)
+    return Rq @ Rr.transpose(-1, -2)
 
 
 def rotation_error(rotation_pred: Any, rotation_gt: Any) -> torch.Tensor:

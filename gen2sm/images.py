@@ -54,9 +54,10 @@ class View:
         image: score input, ``(3, size, size)`` float32 in [0, 1], object on white (§2.5b).
         generation_image: generation input, ``(3, size, size)`` float32 in [0, 1] (§2.5a).
         mask: ``(size, size)`` bool, the warped object mask at ``image`` resolution.
-        K: ``(3, 3)`` float64 intrinsics of the *original* image.
-        rect: ``(3, 3)`` float64 look-at rotation, ``x_warp = rect @ x_orig``.
-        bbox: ``(x1, y1, x2, y2)`` tight mask box in the original image, max indices inclusive.
+        K: ``(3, 3)`` float64 intrinsics of the *original* image (of the rolled canvas when ``roll`` is not 0).
+        rect: ``(3, 3)`` float64 look-at rotation, ``x_warp = rect @ R_z(roll) @ x_orig``
+            (:func:`gen2sm.geometry.camera_rotation`).
+        bbox: ``(x1, y1, x2, y2)`` tight mask box in the original image (or rolled canvas), max indices inclusive.
         elevation: camera elevation in degrees if known (required for the reference), else ``None``.
         meta: JSON-serialisable metadata. When the source carries its true camera pose
             (``meta["pose"]``, a world-to-camera matrix in the object frame — synthetic renders and
@@ -66,6 +67,12 @@ class View:
         name: a label for messages and reports (the file name when loaded from a file).
         image_K: ``(3, 3)`` float64 intrinsics of the looked-at camera in ``image``'s pixels, or
             ``None`` when unknown (it is not saved with a reference state: a restored view has none).
+        roll: in-plane roll in degrees applied before the look-at (``load_view(roll=...)``): the
+            view is prepared as if its camera were turned about its optical axis,
+            ``x_new = R_z(roll) x_orig`` (camera x right, y down: the content turns by ``roll``
+            clockwise on the screen). 0 for an image as taken.
+        original: what :meth:`rolled` needs to prepare the image again: the original RGB, mask, K and
+            the preparation settings (kept in memory only, never saved; ``None`` for a restored view).
     """
 
     image: torch.Tensor
@@ -78,6 +85,8 @@ class View:
     meta: dict = dataclasses.field(default_factory=dict)
     name: str = "view"
     image_K: torch.Tensor | None = None
+    roll: float = 0.0
+    original: dict | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def size(self) -> int:
@@ -90,6 +99,23 @@ class View:
             check_elevation(elevation, "elevation")
             elevation = float(elevation)
         return dataclasses.replace(self, elevation=elevation)
+
+    def rolled(self, roll: float) -> View:
+        """This image prepared again with another in-plane ``roll`` (degrees; ``load_view(roll=...)``).
+
+        The roll turns the *original* image about its principal point before the look-at warp, so
+        the object is framed again in the turned camera (a turn of the prepared square would crop
+        its corners and keep the old framing). The elevation, name and metadata are kept.
+
+        Raises:
+            ValueError: the view has no original image (one restored from a saved state).
+        """
+        if self.original is None:
+            raise ValueError(f"view {self.name!r} keeps no original image (restored from a state?); load it again with load_view to roll it")
+        o = self.original
+        meta = {k: v for k, v in self.meta.items() if k != "looked_at_viewpoint"}
+        return load_view(o["image"], mask=o["mask"], K=o["K"], elevation=self.elevation, meta=meta, name=self.name,
+                         roll=float(roll), **o["settings"])
 
     # -- (de)serialisation: plain tensors + JSON, used by ReferenceState ---------------------------
     def state_tensors(self, prefix: str) -> dict[str, torch.Tensor]:
@@ -104,7 +130,10 @@ class View:
 
     def state_info(self) -> dict:
         """The JSON-serialisable fields of this view."""
-        return {"bbox": list(self.bbox), "elevation": self.elevation, "meta": self.meta, "name": self.name}
+        info = {"bbox": list(self.bbox), "elevation": self.elevation, "meta": self.meta, "name": self.name}
+        if self.roll:
+            info["roll"] = self.roll
+        return info
 
     @classmethod
     def from_state(cls, tensors: Mapping[str, torch.Tensor], info: Mapping[str, Any], prefix: str) -> View:
@@ -119,6 +148,7 @@ class View:
             elevation=None if info.get("elevation") is None else float(info["elevation"]),
             meta=dict(info.get("meta") or {}),
             name=str(info.get("name", "view")),
+            roll=float(info.get("roll", 0.0)),
         )
 
 
@@ -345,6 +375,7 @@ def load_view(
     meta: Mapping[str, Any] | None = None,
     name: str | None = None,
     min_object_size: int = 4,
+    roll: float = 0.0,
 ) -> View:
     """Load an image of the object as a :class:`View` (mask, white background, look-at warp).
 
@@ -368,6 +399,9 @@ def load_view(
         name: label of the view (default: the file name).
         min_object_size: the object's bounding box must be at least this many pixels on its longer
             side (a smaller one holds too little to estimate a pose from).
+        roll: in-plane roll in degrees: the image is first turned about its principal point as if
+            its camera were turned about the optical axis, ``x_new = R_z(roll) x_orig``, onto a
+            canvas large enough to hold all of it (:attr:`View.roll`); 0 (default) leaves it as taken.
 
     Returns:
         The :class:`View`.
@@ -424,9 +458,18 @@ def load_view(
     if Km[0, 0] <= 0 or Km[1, 1] <= 0:
         raise ValueError(f"K must have positive focal lengths, got fx={Km[0, 0]}, fy={Km[1, 1]}")
 
+    check_finite([roll], "roll")
+    roll = float(roll)
+    original = {"image": rgb, "mask": m, "K": Km.copy(),
+                "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
+                             "white_threshold": white_threshold, "min_object_size": min_object_size}}
+    if roll != 0.0:
+        rgb, m, Km = _roll_image(rgb, m, Km, roll)
+        if not m.any():
+            raise ValueError(f"no object left in {name or default_name} after a roll of {roll:g} degrees")
     warp, warp_mask, rect, bbox, K_image = look_at_warp_and_camera(rgb, m, Km, margin=margin, exact=exact_look_at, size=size)
     if "pose" in meta_all:
-        meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect)
+        meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect @ geometry.rotation_z(roll))
     out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
 
     return View(
@@ -440,4 +483,23 @@ def load_view(
         meta=meta_all,
         name=name or default_name,
         image_K=torch.from_numpy(K_image),
+        roll=roll,
+        original=original,
     )
+
+
+def _roll_image(rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image seen by its camera turned by ``roll`` degrees about the optical axis: ``(rgb, mask, K)`` of a
+    canvas that holds all of it (the homography ``K' R_z(roll) K⁻¹``, white outside)."""
+    h, w = mask.shape
+    side = int(np.ceil(np.hypot(w, h))) + 2
+    K_new = K.copy()
+    K_new[0, 2] += (side - w) / 2.0
+    K_new[1, 2] += (side - h) / 2.0
+    H = K_new @ geometry.rotation_z(roll).numpy() @ np.linalg.inv(K)
+    composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
+    out = cv2.warpPerspective(composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                              borderValue=(255, 255, 255))
+    out_mask = cv2.warpPerspective(mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    return out, out_mask, K_new

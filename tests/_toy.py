@@ -104,7 +104,10 @@ class Quadratic:
         el = torch.as_tensor(elevation, dtype=torch.float64)
         az = torch.as_tensor(azimuth, dtype=torch.float64)
         dr = torch.zeros_like(el) if d_radius is None else torch.as_tensor(d_radius, dtype=torch.float64)
-        n_used = len(range(self.n_terms)[terms]) if isinstance(terms, slice) else self.n_terms
+        if isinstance(terms, slice):
+            n_used = len(range(self.n_terms)[terms])
+        else:
+            n_used = self.n_terms if terms is None else len(terms)
         self.calls.append({"elevation": el.detach().clone(), "azimuth": az.detach().clone(), "terms": terms})
         self.rows += el.numel() * n_used
         if self.constant:

@@ -47,8 +47,14 @@ def test_light_preset_and_overrides_reach_the_objects():
 
 
 def test_score_groups_set_their_learning_rate():
-    # one_side brings its own search (grid ▸ cma ▸ sgd, issue 11): its SGD is the last stage
-    assert instantiate_node(compose("paper", ["score=one_side"]), "search", SearchStrategy).strategies[-1].lr == 89600.0
+    # one_side brings its own search (grid ▸ cma ▸ trust region, issue 11), in every preset; with an SGD search
+    # its learning rate is one_side's
+    from gen2sm.search import TrustRegionRefine
+
+    for preset in ("paper", "light", "demo"):
+        search = instantiate_node(compose(preset, ["score=one_side"]), "search", SearchStrategy)
+        assert [type(s) for s in search.strategies] == [GridSearch, CMASearch, TrustRegionRefine], preset
+    assert instantiate_node(compose("paper", ["score=one_side", "search=grid_cma_sgd"]), "search", SearchStrategy).strategies[-1].lr == 89600.0
     s = instantiate_node(compose("paper", ["score=two_side_paper"]), "score", Score)
     assert s.directions == "query_to_view" and s.directions_refine == "both"
     assert isinstance(instantiate_node(compose("paper", ["score=one_side"]), "score", Score), OneSideScore)
@@ -118,3 +124,33 @@ def test_demo_preset_uses_the_shipped_model_and_its_timesteps():
     assert cfg.n_views == 8 and list(cfg.score.timestep_range) == [0.55, 0.65]
     assert list(compose("demo", ["score=one_side"]).score.timestep_range) == [0.55, 0.65]
     assert "generate_match" in available("score") and "zero123_tiny" in available("backbone")
+
+
+def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
+    from gen2sm.search import TrustRegionRefine
+
+    for cfg in (compose("light"), compose("light", ["score=two_side_paper"])):
+        search = instantiate_node(cfg, "search", SearchStrategy)
+        grid, trust = search.strategies
+        assert isinstance(trust, TrustRegionRefine) and trust.starts == 2 and trust.term_stride == 2
+        assert grid.keep == 2 and grid.azimuth_rounds == ((-30.0, -15.0, 15.0, 30.0),)
+        assert cfg.upright == "image"
+    paper = compose("paper")
+    assert isinstance(instantiate_node(paper, "search", SearchStrategy).strategies[-1], SGDRefine) and paper.upright == "looked_at"
+    assert [type(s).__name__ for s in instantiate_node(compose("demo"), "search", SearchStrategy).strategies] == ["GridSearch"]
+    # a named search always wins over the preset's and the score's
+    assert isinstance(instantiate_node(compose("paper", ["search=grid_trust"]), "search", SearchStrategy).strategies[-1], TrustRegionRefine)
+    assert isinstance(instantiate_node(compose("light", ["search=grid_sgd"]), "search", SearchStrategy).strategies[-1], SGDRefine)
+
+
+def test_roll_and_upright_reach_the_estimator():
+    from gen2sm.search import RollSearch
+
+    est = Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "roll=grid", "roll.step=22.5"])
+    assert isinstance(est.roll, RollSearch) and est.roll.step == 22.5 and est.upright == "image"
+    assert Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck"]).roll is None
+    assert Gen2SM.from_config("paper", ["backbone=oracle", "backbone.mesh=duck"]).upright == "looked_at"
+    with pytest.raises(ValueError, match="upright must be one of"):
+        Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "upright=sideways"])
+    score = instantiate_node(compose("light", ["score.band=[-90,90]", "search.strategies.grid.schedule=sphere"]), "score", Score)
+    assert score.band == (-90.0, 90.0)

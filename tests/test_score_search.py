@@ -6,11 +6,13 @@ from gen2sm.config import compose
 
 
 def test_one_side_brings_its_search_unless_one_is_named():
-    assert list(compose("paper", ["score=one_side"]).search.strategies) == ["grid", "cma", "sgd"]
-    assert list(compose("light", ["score=one_side"]).search.strategies) == ["grid", "cma", "sgd"]
+    # the score comes after the preset: its choice wins over the preset's (paper: grid_sgd, demo: grid)
+    for preset in ("paper", "light", "demo"):
+        assert list(compose(preset, ["score=one_side"]).search.strategies) == ["grid", "cma", "trust"], preset
     assert list(compose("paper", ["score=one_side", "search=grid_sgd"]).search.strategies) == ["grid", "sgd"]
-    assert list(compose("paper", ["score=two_side"]).search.strategies) == ["grid", "sgd"]
-    assert list(compose("demo", ["score=one_side"]).search.strategies) == ["grid"]  # the demo preset's own choice
+    assert list(compose("paper", ["score=two_side"]).search.strategies) == ["grid", "sgd"]  # the paper preset's
+    assert list(compose("light", ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the default
+    assert list(compose("demo", ["score=two_side"]).search.strategies) == ["grid"]  # the demo preset's own choice
     assert list(compose("light", ["search=grid_trust"]).search.strategies) == ["grid", "trust"]
 
 

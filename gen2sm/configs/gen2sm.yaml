@@ -1,15 +1,16 @@
 # Primary config of gen2sm. Compose it with `Gen2SM.from_config(NAME, overrides=[...])` or
 # `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
 #
-# Groups choose implementations:   backbone=...  score=...  search=...  elevation=...
+# Groups choose implementations:   backbone=...  score=...  search=...  elevation=...  roll=...
 # Top-level knobs are shared by the implementations and set by presets:
 defaults:
   - _self_
   - backbone: zero123_105000
-  - search: grid_sgd    # before score: a score may choose the search it needs (score/one_side.yaml)
+  - search: grid_trust  # the paper preset brings the official grid_sgd
   - elevation: given
-  - score: two_side
+  - roll: none          # roll=grid also searches the query's in-plane roll
   - preset: paper
+  - score: two_side     # after the preset: a score may choose the search it needs (score/one_side.yaml)
 
 n_views: 64            # N, intermediate views (two-side score)
 n_samples: 2           # M in search stages
@@ -23,5 +24,6 @@ grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps th
 seed: 0                # every random draw (noise, generation, posterior samples)
 progress: true         # progress bars on long work
 weights_dir: ${oc.env:GEN2SM_WEIGHTS,weights}   # where backbone configs look for weight folders
+upright: image         # the estimated camera's roll: image (the original image is upright) or looked_at (official; preset=paper)
 bounds:
   elevation: [-90.0, 90.0]

@@ -67,7 +67,7 @@ import trimesh  # noqa: E402
 
 from gen2sm._checks import check_elevation, check_positive_int  # noqa: E402
 from gen2sm.data.meshes import MESH_NAMES, MeshLike, load_mesh, normalise_mesh, procedural_object, save_mesh  # noqa: E402
-from gen2sm.geometry import camera_center, viewpoint_to_pose  # noqa: E402
+from gen2sm.geometry import camera_center, rotation_z, viewpoint_to_pose  # noqa: E402
 
 __all__ = [
     "MESH_NAMES",
@@ -130,6 +130,7 @@ class Render:
             off the object (``~mask``); the depth buffer takes one sample per pixel, so along the
             silhouette it may miss the object where the coverage mask has it (it is 0 there) or
             the reverse (it is set to 0 off the mask). ``None`` for renders read back from files.
+        roll: the camera's turn about its optical axis, degrees (``Renderer.render(roll=...)``).
     """
 
     image: np.ndarray
@@ -141,6 +142,7 @@ class Render:
     radius: float
     object_name: str
     depth: np.ndarray | None = None
+    roll: float = 0.0
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -150,12 +152,11 @@ class Render:
             ``{"viewpoint": {"elevation", "azimuth", "radius"}, "K": 3x3 nested list,
             "pose": 4x4 nested list, "object": name}``; angles in degrees.
         """
+        viewpoint = {"elevation": float(self.elevation), "azimuth": float(self.azimuth), "radius": float(self.radius)}
+        if self.roll:
+            viewpoint["roll"] = float(self.roll)
         return {
-            "viewpoint": {
-                "elevation": float(self.elevation),
-                "azimuth": float(self.azimuth),
-                "radius": float(self.radius),
-            },
+            "viewpoint": viewpoint,
             "K": np.asarray(self.K, dtype=np.float64).tolist(),
             "pose": np.asarray(self.pose, dtype=np.float64).tolist(),
             "object": str(self.object_name),
@@ -429,7 +430,7 @@ class Renderer:
             )
         return el, az, r
 
-    def render(self, elevation: float, azimuth: float, radius: float = 1.8) -> Render:
+    def render(self, elevation: float, azimuth: float, radius: float = 1.8, roll: float = 0.0) -> Render:
         """Render the object from one viewpoint.
 
         Args:
@@ -438,9 +439,13 @@ class Renderer:
             radius: distance of the camera centre from the origin in object units (> 0, the camera
                 outside the object; a camera inside the bounding box but outside the surface is fine,
                 parts nearer than 0.01 are clipped).
+            roll: the camera turned about its optical axis by this many degrees: its rotation is
+                ``R_z(roll) @ R`` (camera x right, y down, so the object turns by ``roll``
+                clockwise on the screen: ``load_view(render, roll=-roll)`` undoes it).
 
         Returns:
-            A :class:`Render` with ``pose = viewpoint_to_pose(elevation, azimuth, radius)``.
+            A :class:`Render` with ``pose = viewpoint_to_pose(elevation, azimuth, radius)`` (its
+            rotation turned by ``roll``).
 
         Raises:
             ValueError: on a non-finite number, an elevation outside [-90, 90], a radius ``<= 0`` or
@@ -450,7 +455,10 @@ class Renderer:
         if self._renderer is None:
             raise RuntimeError("this Renderer is closed; make a new one")
         el, az, r = self._check_viewpoint(elevation, azimuth, radius)
+        roll = _as_viewpoint_number(roll, "roll")
         pose = viewpoint_to_pose(el, az, r).numpy().astype(np.float64)
+        if roll:
+            pose[:3, :3] = rotation_z(roll).numpy() @ pose[:3, :3]
         R, t = pose[:3, :3], pose[:3, 3]
         c2w_cv = np.eye(4)
         c2w_cv[:3, :3] = R.T
@@ -479,6 +487,7 @@ class Renderer:
             radius=r,
             object_name=self._name,
             depth=depth,
+            roll=roll,
         )
 
     def silhouette_bbox(self, elevation: float, azimuth: float, radius: float = 1.8) -> tuple[int, int, int, int]:

@@ -23,7 +23,8 @@ from gen2sm.data.pairs import SyntheticPair
 from gen2sm.estimator import Gen2SM
 from gen2sm.images import load_view
 
-__all__ = ["PairResult", "run_pairs", "run_oracle_pairs", "summarize", "chance_baseline", "viewpoint_change", "error_histogram"]
+__all__ = ["PairResult", "run_pairs", "run_oracle_pairs", "summarize", "chance_baseline", "viewpoint_change", "no_change_errors",
+           "error_histogram"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +39,7 @@ class PairResult:
     azimuth_error: float
     rows: int
     seconds: float
+    roll_error: float = 0.0
 
 
 def run_oracle_pairs(
@@ -45,17 +47,19 @@ def run_oracle_pairs(
     preset: str = "light",
     overrides: Sequence[str] = (),
     progress: bool = False,
+    known_query_elevation: bool = False,
+    on_result: Callable[[PairResult], None] | None = None,
 ) -> list[PairResult]:
     """Estimate every pair with ``Gen2SM.from_config(preset, ["backbone=oracle", "backbone.mesh=OBJ", ...])``.
 
     Pairs of the same object that follow each other share one reference (prepared once) if their
-    reference viewpoints are equal.
+    reference viewpoints are equal. ``known_query_elevation`` and ``on_result`` as :func:`run_pairs`.
     """
 
     def estimator(obj: str) -> Gen2SM:
         return Gen2SM.from_config(preset, ["backbone=oracle", f"backbone.mesh={obj}", f"progress={progress}", *overrides])
 
-    return run_pairs(pairs, estimator)
+    return run_pairs(pairs, estimator, on_result=on_result, known_query_elevation=known_query_elevation)
 
 
 def run_pairs(
@@ -98,7 +102,7 @@ def run_pairs(
             reference = reference.with_elevation(reference.meta["looked_at_viewpoint"]["elevation"])
         state = est.prepare_reference(reference)
         for pair in group:
-            query = load_view(renderer.render(*pair.query))
+            query = load_view(renderer.render(*pair.query, roll=pair.query_roll))
             if known_query_elevation:
                 query = query.with_elevation(query.meta["looked_at_viewpoint"]["elevation"])
             start = time.perf_counter()
@@ -115,6 +119,7 @@ def run_pairs(
                     azimuth_error=float(geometry.azimuth_difference(pose.azimuth, pair.azimuth_difference)),
                     rows=pose.rows,
                     seconds=seconds,
+                    roll_error=float(geometry.azimuth_difference(pose.roll, pair.query_roll)),
                 )
             )
             if on_result is not None:
@@ -161,6 +166,11 @@ def error_histogram(results: Sequence[PairResult], bins: int = 12) -> list[int]:
     e = (e + 180.0) % 360.0 - 180.0
     counts, _ = np.histogram(e, bins=bins, range=(-180.0, 180.0))
     return counts.tolist()
+
+
+def no_change_errors(results: Sequence[PairResult]) -> list[float]:
+    """Rotation errors of the "no change" guess (the query at the reference's own viewpoint): each pair's viewpoint change."""
+    return [viewpoint_change(r.pair) for r in results]
 
 
 def summarize(results: Sequence[PairResult]) -> dict[str, float]:

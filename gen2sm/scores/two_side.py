@@ -56,6 +56,9 @@ class TwoSideScore(DenoisingScore):
         generation: keyword arguments of ``backbone.generate`` for the intermediate views
             (official: ``steps=50, guidance=3.0, eta=1.0``; ``batch_size`` is the generation batch).
         encode_batch: images per encoder call when encoding the intermediate views.
+        band: elevation band ``(lo, hi)`` of the intermediate views in degrees (official: the upper
+            hemisphere ``(0, 90)``; ``(-90, 90)`` the whole sphere, for queries from below;
+            :func:`gen2sm.geometry.fibonacci_viewpoints`).
         **kwargs: see :class:`~gen2sm.scores.denoising.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
     """
 
@@ -66,9 +69,12 @@ class TwoSideScore(DenoisingScore):
         directions_refine: str = "both",
         generation: dict | None = None,
         encode_batch: int = 16,
+        band: tuple[float, float] | list[float] = (0.0, 90.0),
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        self.band = (float(band[0]), float(band[1]))
+        geometry.fibonacci_viewpoints(1, self.band)  # validates the band
         self.n_views = check_positive_int(n_views, "n_views", integral_floats=False)
         self.directions = _check_direction(directions, "directions")
         self.directions_refine = _check_direction(directions_refine, "directions_refine")
@@ -82,6 +88,7 @@ class TwoSideScore(DenoisingScore):
             "directions": self.directions,
             "directions_refine": self.directions_refine,
             "generation": dict(self.generation),
+            **({"band": list(self.band)} if self.band != (0.0, 90.0) else {}),
         }
 
     # -- reference side ----------------------------------------------------------------------------
@@ -104,7 +111,7 @@ class TwoSideScore(DenoisingScore):
         self.check_backbone(backbone)
         check_elevation(elevation, "reference elevation")
         elevation = float(elevation)
-        v_el, v_az = geometry.fibonacci_viewpoints(self.n_views)
+        v_el, v_az = geometry.fibonacci_viewpoints(self.n_views, self.band)
         ref_cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
         with torch.no_grad():
             out = backbone.generate_at(
@@ -129,6 +136,11 @@ class TwoSideScore(DenoisingScore):
             raise ValueError(
                 f"the reference state has {state.info['config']['n_views']} intermediate views but the score "
                 f"is configured for {self.n_views}; prepare the reference again"
+            )
+        if tuple(state.info["config"].get("band", (0.0, 90.0))) != self.band:
+            raise ValueError(
+                f"the reference state's intermediate views cover elevations {tuple(state.info['config'].get('band', (0.0, 90.0)))} "
+                f"but the score is configured for {self.band}; prepare the reference again"
             )
         device = backbone.device
         with torch.no_grad():

@@ -87,4 +87,6 @@ class CMASearch(SearchStrategy):
                 if v < best[0]:
                     best = (float(v), e, a)
             es.tell(xs, values)
-        return SearchResult(elevation=best[1], azimuth=best[2], loss=best[0], trace=trace, rows=objective.rows - rows0)
+        # a local search: the previous stage's other basins (GridSearch(keep=...)) pass on to a refinement
+        return SearchResult(elevation=best[1], azimuth=best[2], loss=best[0], trace=trace, rows=objective.rows - rows0,
+                            alternatives=list(init.alternatives))

@@ -12,7 +12,9 @@ Official schedule (``schedule="official"``):
 3. **final elevation**: ``θ* ± 15`` where the result stays in ``(-3, 88)`` (official: ``θ* > 12`` and
    ``θ* < 73``), at the best azimuth; keep the best of ``θ*`` and these.
 
-The paper's variant (``schedule="paper"``) uses ``± {10, 20}`` in the final elevation round. Every
+The paper's variant (``schedule="paper"``) uses ``± {10, 20}`` in the final elevation round;
+``schedule="sphere"`` is the official one over the whole sphere (elevations in ``(-88, 88)``, an
+unknown elevation scanned at ``{-60, -30, 0, 30, 60}``), for views from below. Every
 round's new candidates are evaluated in **one** objective call; repeated candidates are read from a
 cache. Every field can also be set directly.
 """
@@ -39,6 +41,15 @@ SCHEDULES: dict[str, dict[str, Any]] = {
         "final_elevation_offsets": (-15.0, 15.0),
         "final_elevation_bounds": (-3.0, 88.0),
         "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
+    },
+    "sphere": {  # the official rounds over the whole sphere (views from below: use with score.band=[-90, 90])
+        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
+        "coarse_elevation_bounds": (-88.0, 88.0),
+        "azimuth_step": 45.0,
+        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
+        "final_elevation_offsets": (-15.0, 15.0),
+        "final_elevation_bounds": (-88.0, 88.0),
+        "uninformed_elevations": (-60.0, -30.0, 0.0, 30.0, 60.0),
     },
     "paper": {
         "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
@@ -76,7 +87,7 @@ class GridSearch(SearchStrategy):
     """The coarse-to-fine grid of the official code or the paper (see the module docstring).
 
     Args:
-        schedule: ``"official"`` or ``"paper"``; the defaults of the fields below.
+        schedule: ``"official"``, ``"paper"`` or ``"sphere"``; the defaults of the fields below.
         coarse_elevation_offsets: offsets from the initial elevation for the coarse round.
         coarse_elevation_bounds: open interval the coarse elevations must lie in.
         azimuth_step: spacing of the coarse azimuths.
@@ -92,6 +103,11 @@ class GridSearch(SearchStrategy):
             ``separation`` degrees of azimuth away from it and from each other), for a refinement
             that starts from several. Nothing extra is evaluated.
         separation: see ``keep``, degrees.
+        refine_alternatives: also run the azimuth rounds and the final elevation round in the
+            ``keep - 1`` other basins (each around its best coarse viewpoint, its azimuths kept
+            within ``separation / 2`` of it), so each alternative reaches a refinement as precise
+            as the chosen one; the best of all basins is the result. Costs ``(keep - 1) × (4 ×
+            rounds + 2)`` candidates. Official: ``False``.
     """
 
     purpose = "search"
@@ -109,6 +125,7 @@ class GridSearch(SearchStrategy):
         refine_all_elevations: bool = False,
         keep: int = 1,
         separation: float = 60.0,
+        refine_alternatives: bool = False,
     ) -> None:
         if schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {sorted(SCHEDULES)}, got {schedule!r}")
@@ -129,6 +146,7 @@ class GridSearch(SearchStrategy):
         if not 0.0 < separation <= 180.0:
             raise ValueError(f"separation must be in (0, 180] degrees, got {separation}")
         self.separation = float(separation)
+        self.refine_alternatives = bool(refine_alternatives)
         if not 0.0 < self.azimuth_step <= 360.0:
             raise ValueError(f"azimuth_step must be in (0, 360], got {self.azimuth_step}")
         if not self.coarse_elevation_offsets:
@@ -197,7 +215,41 @@ class GridSearch(SearchStrategy):
             bar.update()
         bar.close()
         el, loss = min(final, key=lambda item: item[1])
+        el, az = float(el), float(best_a) % 360.0
+        if self.refine_alternatives and self.keep > 1:
+            basins = [(el, az, float(loss))]
+            for e0, a0 in _alternatives(cache, el, az, self.keep - 1, self.separation):
+                basins.append(self._refine_basin(evaluate, cache, e0, a0, lo_b, hi_b))
+            basins.sort(key=lambda b: b[2])
+            (el, az, loss), others = basins[0], basins[1:]
+            alternatives = [(e, a) for e, a, _ in others]
+        else:
+            alternatives = _alternatives(cache, el, az, self.keep - 1, self.separation)
         return SearchResult(
-            elevation=float(el), azimuth=float(best_a) % 360.0, loss=float(loss), trace=trace, rows=objective.rows - rows0,
-            alternatives=_alternatives(cache, float(el), float(best_a), self.keep - 1, self.separation),
+            elevation=float(el), azimuth=float(az) % 360.0, loss=float(loss), trace=trace, rows=objective.rows - rows0,
+            alternatives=alternatives,
         )
+
+    def _refine_basin(self, evaluate: Any, cache: dict[tuple[float, float], float], e0: float, a0: float,
+                      lo_b: float, hi_b: float) -> tuple[float, float, float]:
+        """The azimuth rounds and the final elevation round in the basin around ``(e0, a0)``: its best ``(el, az, loss)``."""
+        e0 = round(float(e0), 6)
+
+        def near(a: float) -> bool:
+            return abs((a - a0 + 180.0) % 360.0 - 180.0) <= self.separation / 2.0
+
+        def best() -> tuple[float, float]:
+            items = [(a, v) for (ee, a), v in cache.items() if ee == e0 and near(a)]
+            return min(items, key=lambda item: item[1])
+
+        for r, offsets in enumerate(self.azimuth_rounds):
+            evaluate([(e0, best()[0] + o) for o in offsets], f"grid:basin:azimuth{r + 1}")
+        a_best, v_best = best()
+        final = [(e0, v_best)]
+        if self.final_elevation_offsets:
+            flo, fhi = self.final_elevation_bounds
+            extra = [e0 + o for o in self.final_elevation_offsets if flo < e0 + o < fhi and lo_b <= e0 + o <= hi_b]
+            evaluate([(e, a_best) for e in extra], "grid:basin:elevation")
+            final += [(round(e, 6), cache[_key(e, a_best)]) for e in extra]
+        e, v = min(final, key=lambda item: item[1])
+        return float(e), float(a_best) % 360.0, float(v)

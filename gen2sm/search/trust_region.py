@@ -5,23 +5,34 @@ is proportional to the loss scale, so its learning rate (1400) fits one backbone
 views and one weighting only. This refinement uses the gradient only for its **direction**:
 
 1. at the current viewpoint :math:`x` (elevation, azimuth in degrees) take the loss :math:`f(x)` and
-   its gradient :math:`g` (the refine stage's fixed noise, every term);
-2. try :math:`x' = x - r\,g/\lVert g\rVert` with the trust radius :math:`r` (degrees, elevation
-   clamped to the bounds);
+   its gradient :math:`g` (the refine stage's fixed noise; every term, or every ``term_stride``-th);
+2. try a step of length :math:`r` (the trust radius, in degrees of arc on the viewing sphere)
+   along the steepest descent on the sphere, :math:`d \propto -(g_\theta,\ g_\phi/\cos^2\theta)`
+   normalised so that :math:`\sqrt{d_\theta^2 + \cos^2\theta\,d_\phi^2} = 1` (near the equator
+   this is :math:`-g/\lVert g\rVert`; at high elevations an azimuth degree is a shorter arc, so the
+   step turns more azimuth), the elevation clamped to the bounds;
 3. if :math:`f(x') < f(x)`, accept it and widen the radius (:math:`r \leftarrow \min(\gamma_+ r,
    r_{max})`); otherwise narrow it (:math:`r \leftarrow \gamma_- r`) and try again;
-4. stop after ``iterations`` tries or when :math:`r < r_{min}`.
+4. stop when the tries are spent or when :math:`r < r_{min}`.
+
+Each try is one loss-and-gradient evaluation (the gradient at an accepted point is the next step's
+direction), and so is each start: a refinement costs ``starts + iterations`` evaluations of the
+refine stage's rows (``iterations`` is the budget of all starts together), a fixed count.
 
 Whatever the loss scale, the first step is ``step`` degrees and no step exceeds ``max_step``; a
 step that does not lower the loss is never taken, so the result is never worse than the start. With
 ``starts > 1`` it also refines the :attr:`~gen2sm.search.Candidate.alternatives` of the previous
 stage (the grid's best viewpoints in other azimuth basins, ``GridSearch(keep=...)``) and returns the
-best end point — the second basin of a near-symmetric object is explored instead of dropped.
+best end point — the second basin of a near-symmetric object is explored instead of dropped. An
+alternative whose starting loss is more than ``alternative_ratio`` times the chosen one's is not
+refined; the tries are a budget of all starts together (the chosen candidate first, what it leaves
+to the others).
 The radius delta (a nuisance parameter) is kept as it comes in.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -37,19 +48,31 @@ class TrustRegionRefine(SearchStrategy):
     """Bounded degree-step refinement (module docstring).
 
     Args:
-        iterations: tries per start (each costs one loss evaluation; an accepted one also a gradient).
+        iterations: tries in all, shared by the starts that are refined (each try is one
+            loss-and-gradient evaluation): the chosen candidate may use all but
+            ``iterations // (starts + 1)`` per other start, and what a start leaves when it stops
+            early goes to the next.
         step: initial trust radius, degrees.
         min_step: stop when the radius falls below this, degrees.
         max_step: largest radius, degrees.
         grow, shrink: radius factors after an accepted / a rejected try.
         starts: refine the incoming candidate and up to ``starts - 1`` of its alternatives.
+        alternative_ratio: refine an alternative only if its starting loss is at most this many
+            times the chosen candidate's (every start costs one evaluation; the others share the tries).
+        sphere_metric: measure steps in degrees of arc on the viewing sphere (an azimuth step of
+            ``x`` at elevation ``θ`` counts ``x cos θ``), so a step is as long at 60° elevation as at 0°.
+        term_stride: use every ``term_stride``-th term of the objective's sum (e.g. every other
+            intermediate view with 2; the same terms at every try, so steps compare), which divides
+            the refinement's rows by about that much; 1 uses all.
     """
 
     purpose = "refine"
 
     def __init__(self, iterations: int = 8, step: float = 2.0, min_step: float = 0.05, max_step: float = 8.0,
-                 grow: float = 2.0, shrink: float = 0.25, starts: int = 1) -> None:
+                 grow: float = 2.0, shrink: float = 0.25, starts: int = 1, term_stride: int = 1,
+                 alternative_ratio: float = math.inf, sphere_metric: bool = True) -> None:
         self.iterations = check_positive_int(iterations, "iterations", integral_floats=False)
+        self.term_stride = check_positive_int(term_stride, "term_stride", integral_floats=False)
         self.starts = check_positive_int(starts, "starts", integral_floats=False)
         if not (0 < min_step <= step <= max_step):
             raise ValueError(f"need 0 < min_step <= step <= max_step, got {min_step}, {step}, {max_step}")
@@ -57,43 +80,84 @@ class TrustRegionRefine(SearchStrategy):
             raise ValueError(f"need grow >= 1 and 0 < shrink < 1, got {grow}, {shrink}")
         self.step, self.min_step, self.max_step = float(step), float(min_step), float(max_step)
         self.grow, self.shrink = float(grow), float(shrink)
+        if not alternative_ratio >= 1.0:
+            raise ValueError(f"alternative_ratio must be >= 1, got {alternative_ratio}")
+        self.alternative_ratio, self.sphere_metric = float(alternative_ratio), bool(sphere_metric)
 
-    def _refine(self, objective: SearchObjective, el: float, az: float, dr: float, bounds: Bounds, tag: str,
-                trace: list[Evaluation]) -> tuple[float, float, float]:
+    def _terms(self, objective: SearchObjective) -> Any:
+        n = int(getattr(objective, "n_terms", 1))
+        return None if self.term_stride == 1 or n < 2 else list(range(0, n, self.term_stride))
+
+    def _at(self, objective: SearchObjective, el: float, az: float, dr: float, terms: Any) -> tuple[float, torch.Tensor]:
         t = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
-        loss, g_el, g_az, _ = objective.value_and_grad(t(el), t(az), t(dr))
-        f = float(loss.reshape(-1)[0])
-        g = torch.tensor([float(g_el.reshape(-1)[0]), float(g_az.reshape(-1)[0])], dtype=torch.float64)
-        trace.append(Evaluation(f"{tag}:start", el, az % 360.0, f, dr))
+        loss, g_el, g_az, _ = objective.value_and_grad(t(el), t(az), t(dr), terms=terms)
+        return float(loss.reshape(-1)[0]), torch.tensor([float(g_el.reshape(-1)[0]), float(g_az.reshape(-1)[0])], dtype=torch.float64)
+
+    def _refine(self, objective: SearchObjective, start: tuple[float, float, float, torch.Tensor], dr: float, bounds: Bounds,
+                tag: str, trace: list[Evaluation], tries: int, terms: Any) -> tuple[float, float, float, int]:
+        el, az, f, g = start
+        used = 0
+        # coordinates u = (elevation, azimuth * c) in degrees of arc at the start (c = cos of its elevation)
+        c = max(math.cos(math.radians(el)), 1e-2) if self.sphere_metric else 1.0
+        to_u = torch.tensor([1.0, 1.0 / c], dtype=torch.float64)  # d f / d u = g * to_u
+        gu = g * to_u
+        norm = float(gu.norm())
+        if not norm > 0.0 or not math.isfinite(norm):
+            return el, az, f, 0
+        H = torch.eye(2, dtype=torch.float64) * (self.step / norm)  # first step: `step` degrees, whatever the loss scale
+        eye = torch.eye(2, dtype=torch.float64)
         radius = self.step
-        for k in range(self.iterations):
-            norm = float(g.norm())
-            if radius < self.min_step or not norm > 0.0:
+        for k in range(tries):
+            if radius < self.min_step:
                 break
-            d = -g / norm
-            e_new = float(bounds.clamp(t(el + radius * float(d[0])))[0])
-            a_new = az + radius * float(d[1])
-            with torch.no_grad():
-                f_new = float(torch.as_tensor(objective(t(e_new), t(a_new), t(dr))).reshape(-1)[0])
+            p = -(H @ gu)
+            length = float(p.norm())
+            if not length > 0.0 or not math.isfinite(length):
+                break
+            if length > radius:
+                p = p * (radius / length)
+            e_new = min(max(el + float(p[0]), bounds.elevation[0]), bounds.elevation[1])
+            a_new = az + float(p[1]) / c
+            f_new, g_new = self._at(objective, e_new, a_new, dr, terms)  # one evaluation per try
+            used += 1
             trace.append(Evaluation(f"{tag}:{k}", e_new, a_new % 360.0, f_new, dr))
+            gu_new = g_new * to_u
+            s_u = torch.tensor([e_new - el, (a_new - az) * c], dtype=torch.float64)
+            y = gu_new - gu
+            sy = float(s_u @ y)
+            if sy > 1e-12 * float(s_u.norm()) * float(y.norm()):  # BFGS update of the inverse Hessian, from every try
+                rho = 1.0 / sy
+                H = (eye - rho * torch.outer(s_u, y)) @ H @ (eye - rho * torch.outer(y, s_u)) + rho * torch.outer(s_u, s_u)
             if f_new < f:
-                el, az, f = e_new, a_new, f_new
+                el, az, f, gu = e_new, a_new, f_new, gu_new
                 radius = min(radius * self.grow, self.max_step)
-                if k + 1 < self.iterations:
-                    _, g_el, g_az, _ = objective.value_and_grad(t(el), t(az), t(dr))
-                    g = torch.tensor([float(g_el.reshape(-1)[0]), float(g_az.reshape(-1)[0])], dtype=torch.float64)
             else:
-                radius *= self.shrink
-        return el, az, f
+                radius = min(radius, float(s_u.norm())) * self.shrink
+        return el, az, f, used
 
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         objective = self.stage_of(objective, self.purpose)
         rows0 = objective.rows
-        starts = [(init.require_elevation("trust_region"), float(init.azimuth))] + list(init.alternatives)[: self.starts - 1]
+        terms = self._terms(objective)
+        dr = float(init.d_radius)
+        points = [(init.require_elevation("trust_region"), float(init.azimuth))] + list(init.alternatives)[: self.starts - 1]
         trace: list[Evaluation] = []
-        ends = []
-        for i, (el, az) in enumerate(tqdm(starts, desc="refine", disable=not progress, leave=False)):
-            ends.append(self._refine(objective, float(el), float(az), float(init.d_radius), bounds, f"trust:{i}", trace))
+        starts = []
+        for i, (el, az) in enumerate(points):
+            f, g = self._at(objective, float(el), float(az), dr, terms)
+            trace.append(Evaluation(f"trust:{i}:start", float(el), float(az) % 360.0, f, dr))
+            starts.append((float(el), float(az), f, g))
+        # an alternative is refined only if it starts within `alternative_ratio` of the chosen candidate
+        kept = [0] + [i for i in range(1, len(starts)) if starts[i][2] <= self.alternative_ratio * starts[0][2]]
+        # the tries: the chosen candidate may use all but a third of them per other start; what a start
+        # leaves (it stopped early) goes to the next
+        remaining, ends = self.iterations, []
+        reserve = max(1, self.iterations // (len(kept) + 1)) if len(kept) > 1 else 0
+        for j, i in enumerate(tqdm(kept, desc="refine", disable=not progress, leave=False)):
+            later = len(kept) - 1 - j
+            budget = remaining - later * reserve if j == 0 else remaining // (later + 1)
+            el, az, f, used = self._refine(objective, starts[i], dr, bounds, f"trust:{i}", trace, max(budget, 0), terms)
+            remaining -= used
+            ends.append((el, az, f))
         el, az, f = min(ends, key=lambda e: e[2])
-        return SearchResult(elevation=el, azimuth=az % 360.0, loss=f, trace=trace, rows=objective.rows - rows0,
-                            d_radius=float(init.d_radius))
+        return SearchResult(elevation=el, azimuth=az % 360.0, loss=f, trace=trace, rows=objective.rows - rows0, d_radius=dr)

@@ -88,6 +88,18 @@ def test_stable_zero123_uses_the_condition_polar_angle():
         camera_embedding(torch.zeros(1), torch.zeros(1), torch.zeros(1), None, "zero124")
 
 
+def test_camera_embedding_for_views_from_below():
+    # condition 20 degrees below the equator, target 50 below: the polar angle (from +z) grows by 30 degrees
+    d_el, cond = torch.tensor([math.radians(-50.0 - -20.0)]), torch.tensor([math.radians(-20.0)])
+    T = camera_embedding(d_el, torch.zeros(1), torch.zeros(1))
+    assert float(T[0, 0]) == pytest.approx(math.radians(30.0), abs=1e-6)
+    S = camera_embedding(d_el, torch.zeros(1), torch.zeros(1), cond, "stable_zero123")
+    assert float(S[0, 3]) == pytest.approx(math.radians(110.0), abs=1e-6)  # polar 90 - (-20) of the condition
+    # from below to above, through the equator: the polar delta is the negative elevation delta, whatever the signs
+    up = camera_embedding(torch.tensor([math.radians(40.0 - -10.0)]), torch.zeros(1), torch.zeros(1))
+    assert float(up[0, 0]) == pytest.approx(-math.radians(50.0), abs=1e-6)
+
+
 # -- conditioning -----------------------------------------------------------------------------------
 def test_clip_preprocess_is_the_tensor_path():
     kornia = pytest.importorskip("kornia")

@@ -250,3 +250,24 @@ def test_features_helper_is_a_bowl():
     a = features(torch.tensor([30.0]), torch.tensor([0.0]), torch.tensor([1.8]))
     d = [float((features(torch.tensor([30.0]), torch.tensor([x]), torch.tensor([1.8])) - a).pow(2).sum()) for x in (5, 20, 60)]
     assert d[0] < d[1] < d[2]
+
+
+def test_views_from_below_over_the_sphere():
+    # intermediate views over the whole sphere, a query from below: the loss is still exact at the truth
+    bb = ToyBackbone()
+    score = TwoSideScore(n_views=16, n_samples=1, band=(-90.0, 90.0))
+    ref = toy_view(20.0, 0.0)
+    state = score.prepare_reference(bb, ref, 20.0)
+    el = torch.tensor(state.info["views"]["elevation"])
+    assert int((el < 0).sum()) == 8 and state.info["config"]["band"] == [-90.0, 90.0]
+    gen = bb.generated[0]  # generation deltas reach below the equator: theta_i - theta_r < -20 degrees
+    assert float(gen["d_elevation"].min()) == pytest.approx(math.radians(-90.0 - 20.0), abs=1e-6)
+    f = score.objective(bb, state, toy_view(-35.0, 150.0))
+    loss = f(torch.tensor([-35.0, -25.0, 35.0]), torch.tensor([150.0, 150.0, 150.0]))
+    assert loss[0] < 1e-10 and loss[1] > 1e-4 and loss[2] > 1e-4
+    # a state made for the upper hemisphere is refused by a sphere score, and the reverse
+    upper = TwoSideScore(n_views=16, n_samples=1).prepare_reference(bb, ref, 20.0)
+    with pytest.raises(ValueError, match="cover elevations"):
+        score.objective(bb, upper, toy_view(-35.0, 150.0))
+    with pytest.raises(ValueError, match="band"):
+        TwoSideScore(band=(30.0, 10.0))

@@ -90,3 +90,13 @@ def test_bad_settings():
         GridSearch(schedule="fancy")
     with pytest.raises(ValueError, match="azimuth_step"):
         GridSearch(azimuth_step=0.0)
+
+
+def test_sphere_schedule_reaches_views_from_below():
+    f = Quadratic(e0=-40.0, a0=200.0, a=1.0, b=1.0)
+    below = GridSearch(schedule="sphere").run(f, Candidate(-40.0))
+    assert (below.elevation, below.azimuth) == (-40.0, 200.0)
+    unknown = GridSearch(schedule="sphere").run(Quadratic(e0=-60.0, a0=200.0, a=1.0, b=1.0), Candidate(None))
+    assert unknown.elevation == -60.0 and any(e.elevation == -30.0 for e in unknown.trace)
+    official = GridSearch().run(f, Candidate(-40.0))
+    assert official.elevation > -5.0  # the official grid stays on the upper hemisphere

@@ -33,7 +33,8 @@ def test_steps_are_bounded_and_never_uphill():
     prev = (10.0, 0.0)
     for e in accepted:
         if e.loss < best:
-            d = math.hypot(e.elevation - prev[0], (e.azimuth - prev[1] + 180) % 360 - 180)
+            # degrees of arc on the viewing sphere where the refinement starts: an azimuth degree is cos(10°) of one
+            d = math.hypot(e.elevation - prev[0], math.cos(math.radians(10.0)) * ((e.azimuth - prev[1] + 180) % 360 - 180))
             assert d <= 5.0 + 1e-9
             best, prev = e.loss, (e.elevation, e.azimuth)
     assert res.loss == pytest.approx(min(e.loss for e in res.trace))
@@ -64,8 +65,55 @@ def test_grid_alternatives_let_the_refinement_find_the_second_basin():
     coarse = grid.run(f, Candidate(30.0))
     assert coarse.azimuth == pytest.approx(45.0) and coarse.alternatives and coarse.alternatives[0][1] == pytest.approx(225.0)
     one = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=10, starts=1)]).run(f, Candidate(30.0))
-    two = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=10, starts=2)]).run(f, Candidate(30.0))
+    two = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=20, starts=2)]).run(f, Candidate(30.0))  # 10 tries each
     assert one.azimuth == pytest.approx(41.0, abs=0.5) and two.azimuth == pytest.approx(205.0, abs=0.5)
+
+
+def test_term_stride_uses_every_other_term_and_one_evaluation_per_try():
+    full, half = Quadratic(e0=33.0, a0=101.0, n_terms=8), Quadratic(e0=33.0, a0=101.0, n_terms=8)
+    r_full = TrustRegionRefine(iterations=6).run(full, Candidate(30.0, 97.0))
+    r_half = TrustRegionRefine(iterations=6, term_stride=2).run(half, Candidate(30.0, 97.0))
+    assert all(c["terms"] == [0, 2, 4, 6] for c in half.calls)
+    assert len(full.calls) == 1 + 6  # a start and one loss-and-gradient evaluation per try
+    assert half.rows * 2 == full.rows and r_half.rows * 2 == r_full.rows
+    assert (r_half.elevation, r_half.azimuth) == pytest.approx((r_full.elevation, r_full.azimuth))  # terms share the loss equally
+
+
+def test_steps_are_arcs_on_the_sphere():
+    # at 60 degrees elevation an azimuth-only gradient turns twice as many azimuth degrees as at 0
+    at = {}
+    for el in (0.0, 60.0):
+        res = TrustRegionRefine(iterations=1, step=2.0, sphere_metric=True).run(Quadratic(e0=el, a0=150.0, a=1.0, b=1e-4), Candidate(el, 100.0))
+        at[el] = res.trace[1].azimuth - 100.0
+    assert at[0.0] == pytest.approx(2.0) and at[60.0] == pytest.approx(4.0)
+    plain = TrustRegionRefine(iterations=1, step=2.0, sphere_metric=False).run(Quadratic(e0=60.0, a0=150.0, a=1.0, b=1e-4), Candidate(60.0, 100.0))
+    assert plain.trace[1].azimuth - 100.0 == pytest.approx(2.0)
+
+
+def test_grid_refines_the_other_basin_when_asked():
+    f = TwoBasins()
+    plain = GridSearch(keep=2).run(f, Candidate(30.0))
+    assert plain.azimuth == pytest.approx(40.0, abs=5.0)  # the wide basin wins at the grid's resolution
+    both = GridSearch(keep=2, refine_alternatives=True).run(f, Candidate(30.0))
+    assert both.azimuth == pytest.approx(205.0, abs=5.0) and both.alternatives[0][1] == pytest.approx(40.0, abs=5.0)
+    assert any(e.stage.startswith("grid:basin:azimuth") for e in both.trace)
+    assert len(both.trace) - len(plain.trace) == 4 * 2 + 2  # the rounds again in the second basin
+
+
+def test_alternatives_far_worse_than_the_start_are_not_refined():
+    f = TwoBasins()
+    grid = GridSearch(keep=2, azimuth_rounds=())
+    never_stop = dict(iterations=10, starts=2, min_step=1e-12)  # every try is spent
+    pruned = Chain([grid, TrustRegionRefine(alternative_ratio=1.01, **never_stop)]).run(f, Candidate(30.0))
+    assert [e.stage for e in pruned.trace if e.stage.startswith("trust:1:")] == ["trust:1:start"]
+    assert sum(e.stage.startswith("trust:0:") for e in pruned.trace) == 1 + 10  # its share went to the first start
+    both = Chain([grid, TrustRegionRefine(**never_stop)]).run(f, Candidate(30.0))
+    # the chosen start may use all but 10 // 3 = 3 tries, the other gets the rest
+    assert [sum(e.stage.startswith(f"trust:{i}:") for e in both.trace) for i in (0, 1)] == [1 + 7, 1 + 3]
+    # a start that stops early (converged: its radius fell below min_step) leaves its tries to the next
+    early = Chain([grid, TrustRegionRefine(iterations=10, starts=2)]).run(f, Candidate(30.0))
+    first, second = (sum(e.stage.startswith(f"trust:{i}:") and not e.stage.endswith("start") for e in early.trace) for i in (0, 1))
+    assert first < 7 and second == 10 - first
 
 
 def test_bad_settings():
@@ -73,6 +121,10 @@ def test_bad_settings():
         TrustRegionRefine(step=10.0, max_step=5.0)
     with pytest.raises(ValueError, match="starts must be a positive integer"):
         TrustRegionRefine(starts=0)
+    with pytest.raises(ValueError, match="term_stride must be a positive integer"):
+        TrustRegionRefine(term_stride=0)
+    with pytest.raises(ValueError, match="alternative_ratio must be >= 1"):
+        TrustRegionRefine(alternative_ratio=0.5)
     with pytest.raises(ValueError, match="needs an initial elevation"):
         TrustRegionRefine().run(Quadratic(), Candidate(None))
     with pytest.raises(ValueError, match="keep must be a positive integer"):

@@ -1,11 +1,12 @@
 # @package _global_
 defaults:
-  - override /search: grid_cma_sgd   # the search this score needs, unless search=... names another
+  - override /search: grid_cma_trust   # the search this score needs, unless search=... names another
   - _self_
 # The naive one-side residual (ID-Pose style): noise the query, predict it from the reference.
-# Its loss valleys run diagonally in (elevation, azimuth), so it brings search=grid_cma_sgd (a local
-# CMA-ES between the grid and SGD; benchmarks/oracle_accuracy.py) unless a search=... is named.
-refine_lr: 89600.0   # the official 1400 x 64: one residual instead of the 64 of a two-side step (OneSideScore docstring)
+# Its loss valleys run diagonally in (elevation, azimuth), so it brings search=grid_cma_trust (a local
+# CMA-ES between the grid and the bounded refinement; benchmarks/oracle_accuracy.py) unless a
+# search=... is named.
+refine_lr: 89600.0   # for an SGD search: the official 1400 x 64, one residual instead of the 64 of a two-side step (OneSideScore docstring)
 score:
   _target_: gen2sm.scores.OneSideScore
   n_samples: ${n_samples}

@@ -14,6 +14,7 @@ score:
   reference_input: generation
   seed: ${seed}
   encode_batch: 16
+  band: [0.0, 90.0]   # elevations of the intermediate views (official: upper hemisphere); [-90, 90] for views from below
   generation:
     steps: 50
     guidance: 3.0

@@ -1,0 +1,1 @@
+# No roll search (the default): the query is scored as taken.

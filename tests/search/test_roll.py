@@ -1,0 +1,74 @@
+"""The roll search: a coarse roll grid, a joint CMA-ES over (elevation, azimuth, roll), then the refinement."""
+
+import pytest
+from _toy import Quadratic
+
+from gen2sm.search import Candidate, Chain, GridSearch, RollSearch, TrustRegionRefine
+
+
+class RolledQuadratic(Quadratic):
+    """A quadratic bowl in (elevation, azimuth) plus a roll term, minimal at de-roll ``rho0``.
+
+    The roll couples with the azimuth (``coupling``), as near the poles a roll looks like an azimuth change.
+    """
+
+    def __init__(self, rho, rho0=-17.0, coupling=0.0, **kw):
+        super().__init__(**kw)
+        self.rho, self.rho0, self.coupling = rho, rho0, coupling
+
+    def __call__(self, elevation, azimuth, d_radius=None, terms=None):
+        base = super().__call__(elevation, azimuth, d_radius, terms)
+        return base + 1e-2 * (self.rho - self.rho0) ** 2 + self.coupling * 1e-2 * (self.rho - self.rho0) * (azimuth - self.a0)
+
+
+def test_roll_search_finds_roll_and_viewpoint():
+    made = []
+
+    def objective_for(rho):
+        made.append(rho)
+        return RolledQuadratic(rho, e0=33.0, a0=101.0, a=1e-2, b=1e-2, coupling=1.5)
+
+    search = Chain([GridSearch(azimuth_rounds=((-30.0, -15.0, 15.0, 30.0),)), TrustRegionRefine(iterations=25)])
+    res = RollSearch(range=(-45.0, 45.0), step=15.0, iterations=15).run(objective_for, search, Candidate(30.0))
+    assert res.roll == pytest.approx(-17.0, abs=0.5)
+    assert res.elevation == pytest.approx(33.0, abs=0.2) and res.azimuth == pytest.approx(101.0, abs=0.3)
+    assert made[:7] == [-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0]  # the coarse grid first
+    assert any(e.stage.startswith("roll-15:grid") for e in res.trace)
+    assert any(":cma:" in e.stage for e in res.trace)
+
+
+def test_roll_search_rows_add_up_and_is_deterministic():
+    objectives = []
+
+    def objective_for(rho):
+        objectives.append(RolledQuadratic(rho))
+        return objectives[-1]
+
+    search = Chain([GridSearch(), TrustRegionRefine()])
+    res = RollSearch(step=45.0, iterations=2, popsize=4).run(objective_for, search, Candidate(30.0))
+    assert res.rows == sum(o.rows for o in objectives) > 0
+    again = RollSearch(step=45.0, iterations=2, popsize=4).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+    assert (again.roll, again.elevation, again.azimuth) == (res.roll, res.elevation, res.azimuth)
+    no_joint = RollSearch(step=45.0, iterations=0).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+    assert no_joint.roll in RollSearch(step=45.0).coarse_rolls
+
+
+def test_coarse_rolls_and_bad_settings():
+    assert RollSearch(range=(-45, 45), step=15).coarse_rolls == [-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0]
+    assert RollSearch(range=(0, 0), step=10).coarse_rolls == [0.0]
+    with pytest.raises(ValueError, match="lo <= hi"):
+        RollSearch(range=(10, -10))
+    with pytest.raises(ValueError, match="step must be positive"):
+        RollSearch(step=0.0)
+    with pytest.raises(ValueError, match="iterations must be an integer >= 0"):
+        RollSearch(iterations=-1)
+    with pytest.raises(ValueError, match="popsize must be a positive integer"):
+        RollSearch(popsize=0)
+    with pytest.raises(ValueError, match="keep must be a positive integer"):
+        RollSearch(keep=0)
+
+
+def test_keep_starts_the_joint_search_from_several_rolls():
+    search = Chain([GridSearch(), TrustRegionRefine()])
+    res = RollSearch(step=45.0, iterations=2, popsize=4, keep=2).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+    assert len([e for e in res.trace if ":cma:" in e.stage]) == 2 * 2 * 4  # two joint runs of 2 x 4
