@@ -1,26 +1,28 @@
-r"""A refinement whose steps are in degrees and bounded: normalised-gradient trust-region steps with backtracking.
+r"""A refinement whose steps are in degrees and bounded: a quasi-Newton trust region with backtracking.
 
 The official SGD (:class:`gen2sm.search.SGDRefine`) moves by ``lr × gradient``: its step in degrees
 is proportional to the loss scale, so its learning rate (1400) fits one backbone, one number of
-views and one weighting only. This refinement uses the gradient only for its **direction**:
+views and one weighting only. This refinement's steps do not depend on the loss scale:
 
-1. at the current viewpoint :math:`x` (elevation, azimuth in degrees) take the loss :math:`f(x)` and
-   its gradient :math:`g` (the refine stage's fixed noise; every term, or every ``term_stride``-th);
-2. try a step of length :math:`r` (the trust radius, in degrees of arc on the viewing sphere)
-   along the steepest descent on the sphere, :math:`d \propto -(g_\theta,\ g_\phi/\cos^2\theta)`
-   normalised so that :math:`\sqrt{d_\theta^2 + \cos^2\theta\,d_\phi^2} = 1` (near the equator
-   this is :math:`-g/\lVert g\rVert`; at high elevations an azimuth degree is a shorter arc, so the
-   step turns more azimuth), the elevation clamped to the bounds;
+1. work in degrees of arc on the viewing sphere at the start: :math:`u = (\theta,\ c\,\phi)` with
+   :math:`c = \cos\theta_{start}` (``sphere_metric``; an azimuth degree at 60° elevation is half an
+   arc degree), gradient :math:`g_u = (g_\theta,\ g_\phi / c)` of the loss (the refine stage's
+   fixed noise; every term, or every ``term_stride``-th);
+2. the step is :math:`p = -H g_u`, cut to the trust radius :math:`r` (degrees of arc), where
+   :math:`H` starts as :math:`(\text{step} / \lVert g_u\rVert)\,I` — so the first step is ``step``
+   degrees whatever the loss scale — and is updated by BFGS from every try (accepted or not)
+   whose curvature :math:`s^\top y` is positive, which turns the zig-zag of plain normalised steps
+   in an elongated valley into a few steps along it; the elevation is clamped to the bounds;
 3. if :math:`f(x') < f(x)`, accept it and widen the radius (:math:`r \leftarrow \min(\gamma_+ r,
-   r_{max})`); otherwise narrow it (:math:`r \leftarrow \gamma_- r`) and try again;
+   r_{max})`); otherwise narrow it (:math:`r \leftarrow \gamma_- \min(r, \lVert s\rVert)`);
 4. stop when the tries are spent or when :math:`r < r_{min}`.
 
 Each try is one loss-and-gradient evaluation (the gradient at an accepted point is the next step's
-direction), and so is each start: a refinement costs ``starts + iterations`` evaluations of the
-refine stage's rows (``iterations`` is the budget of all starts together), a fixed count.
+direction), and so is each start: a refinement costs at most ``starts + iterations`` evaluations of
+the refine stage's rows (``iterations`` is the budget of all starts together).
 
-Whatever the loss scale, the first step is ``step`` degrees and no step exceeds ``max_step``; a
-step that does not lower the loss is never taken, so the result is never worse than the start. With
+Whatever the loss scale, the path is the same (``H`` scales inversely with it) and no step
+exceeds ``max_step``; a step that does not lower the loss is never taken, so the result is never worse than the start. With
 ``starts > 1`` it also refines the :attr:`~gen2sm.search.Candidate.alternatives` of the previous
 stage (the grid's best viewpoints in other azimuth basins, ``GridSearch(keep=...)``) and returns the
 best end point — the second basin of a near-symmetric object is explored instead of dropped. An
@@ -45,7 +47,7 @@ __all__ = ["TrustRegionRefine"]
 
 
 class TrustRegionRefine(SearchStrategy):
-    """Bounded degree-step refinement (module docstring).
+    """Bounded quasi-Newton trust-region refinement in degrees (module docstring).
 
     Args:
         iterations: tries in all, shared by the starts that are refined (each try is one
@@ -59,8 +61,9 @@ class TrustRegionRefine(SearchStrategy):
         starts: refine the incoming candidate and up to ``starts - 1`` of its alternatives.
         alternative_ratio: refine an alternative only if its starting loss is at most this many
             times the chosen candidate's (every start costs one evaluation; the others share the tries).
-        sphere_metric: measure steps in degrees of arc on the viewing sphere (an azimuth step of
-            ``x`` at elevation ``θ`` counts ``x cos θ``), so a step is as long at 60° elevation as at 0°.
+        sphere_metric: measure steps in degrees of arc on the viewing sphere at the start (an
+            azimuth step of ``x`` at elevation ``θ`` counts ``x cos θ``), so a step is as long at 60°
+            elevation as at 0°.
         term_stride: use every ``term_stride``-th term of the objective's sum (e.g. every other
             intermediate view with 2; the same terms at every try, so steps compare), which divides
             the refinement's rows by about that much; 1 uses all.
