@@ -331,14 +331,8 @@ def look_at_warp_and_camera(
 ) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray]:
     """:func:`look_at_warp` plus the looked-at camera's ``(3, 3)`` intrinsics, in pixels of the warp resized to ``size``
     (default: the warp's own side ``S``)."""
-    composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
     H, K_new, rect, bbox, side = look_at_homography(mask, K, margin=margin, exact=exact)
-    warp = cv2.warpPerspective(
-        composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255)
-    )
-    warp_mask = cv2.warpPerspective(
-        mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
-    )
+    warp, warp_mask = _warp_on_white(rgb, mask, H, side)
     K_out = K_new.copy()
     K_out[:2] *= (side if size is None else size) / side
     return warp, warp_mask, rect, bbox, K_out
@@ -497,9 +491,18 @@ def _roll_image(rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, roll: float) -
     K_new[0, 2] += (side - w) / 2.0
     K_new[1, 2] += (side - h) / 2.0
     H = K_new @ geometry.rotation_z(roll).numpy() @ np.linalg.inv(K)
+    out, out_mask = _warp_on_white(rgb, mask, H, side)
+    return out, out_mask.astype(bool), K_new
+
+
+def _warp_on_white(rgb: np.ndarray, mask: np.ndarray, H: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """The image composited on white and its mask, both warped by the homography ``H`` into a ``side`` square:
+    ``(image (S, S, 3) uint8 bilinear, white outside; mask (S, S) uint8 nearest, 0 outside)``."""
     composited = np.where(mask[..., None], rgb, np.uint8(255)).astype(np.uint8)
-    out = cv2.warpPerspective(composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                              borderValue=(255, 255, 255))
-    out_mask = cv2.warpPerspective(mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST,
-                                   borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
-    return out, out_mask, K_new
+    warp = cv2.warpPerspective(
+        composited, H, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(255, 255, 255)
+    )
+    warp_mask = cv2.warpPerspective(
+        mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
+    return warp, warp_mask

@@ -32,34 +32,22 @@ from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, Sear
 
 __all__ = ["GridSearch", "SCHEDULES"]
 
+_OFFICIAL: dict[str, Any] = {
+    "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
+    "coarse_elevation_bounds": (-5.0, 88.0),
+    "azimuth_step": 45.0,
+    "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
+    "final_elevation_offsets": (-15.0, 15.0),
+    "final_elevation_bounds": (-3.0, 88.0),
+    "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
+}
+
 SCHEDULES: dict[str, dict[str, Any]] = {
-    "official": {
-        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
-        "coarse_elevation_bounds": (-5.0, 88.0),
-        "azimuth_step": 45.0,
-        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
-        "final_elevation_offsets": (-15.0, 15.0),
-        "final_elevation_bounds": (-3.0, 88.0),
-        "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
-    },
-    "sphere": {  # the official rounds over the whole sphere (views from below: use with score.band=[-90, 90])
-        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
-        "coarse_elevation_bounds": (-88.0, 88.0),
-        "azimuth_step": 45.0,
-        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
-        "final_elevation_offsets": (-15.0, 15.0),
-        "final_elevation_bounds": (-88.0, 88.0),
-        "uninformed_elevations": (-60.0, -30.0, 0.0, 30.0, 60.0),
-    },
-    "paper": {
-        "coarse_elevation_offsets": (-30.0, 0.0, 30.0),
-        "coarse_elevation_bounds": (-5.0, 88.0),
-        "azimuth_step": 45.0,
-        "azimuth_rounds": ((-30.0, -15.0, 15.0, 30.0), (-10.0, -5.0, 5.0, 10.0)),
-        "final_elevation_offsets": (-20.0, -10.0, 10.0, 20.0),
-        "final_elevation_bounds": (-3.0, 88.0),
-        "uninformed_elevations": (0.0, 20.0, 40.0, 60.0),
-    },
+    "official": _OFFICIAL,
+    # the official rounds over the whole sphere (views from below: use with score.band=[-90, 90])
+    "sphere": {**_OFFICIAL, "coarse_elevation_bounds": (-88.0, 88.0), "final_elevation_bounds": (-88.0, 88.0),
+               "uninformed_elevations": (-60.0, -30.0, 0.0, 30.0, 60.0)},
+    "paper": {**_OFFICIAL, "final_elevation_offsets": (-20.0, -10.0, 10.0, 20.0)},
 }
 
 
@@ -81,6 +69,14 @@ def _alternatives(cache: dict[tuple[float, float], float], elevation: float, azi
 
 def _key(elevation: float, azimuth: float) -> tuple[float, float]:
     return (round(float(elevation), 6), round(float(azimuth) % 360.0, 6) % 360.0)
+
+
+def _best_at(cache: dict[tuple[float, float], float], elevation: float, near: Any = None) -> tuple[float, float]:
+    """The best evaluated ``(azimuth, loss)`` at ``elevation`` (only azimuths with ``near(a)`` if given); insertion
+    order breaks ties (the first evaluated wins)."""
+    e = round(float(elevation), 6)
+    items = [(a, v) for (ee, a), v in cache.items() if ee == e and (near is None or near(a))]
+    return min(items, key=lambda item: item[1])
 
 
 class GridSearch(SearchStrategy):
@@ -175,10 +171,7 @@ class GridSearch(SearchStrategy):
                 trace.append(Evaluation(stage, e, a, float(v)))
 
         def best_at(elevation: float) -> tuple[float, float]:
-            e = round(float(elevation), 6)
-            items = [(a, v) for (ee, a), v in cache.items() if ee == e]  # insertion order: ties → first
-            a, v = min(items, key=lambda item: item[1])
-            return a, v
+            return _best_at(cache, elevation)
 
         lo_b, hi_b = bounds.elevation
         lo, hi = self.coarse_elevation_bounds
@@ -206,12 +199,8 @@ class GridSearch(SearchStrategy):
             bar.update()
         best_e = min(refined, key=lambda e: best_at(e)[1])
         best_a, _ = best_at(best_e)
-        final = [(best_e, cache[_key(best_e, best_a)])]
+        final = self._final_elevation(evaluate, cache, best_e, best_a, bounds, "grid:elevation")
         if self.final_elevation_offsets:
-            flo, fhi = self.final_elevation_bounds
-            extra = [best_e + o for o in self.final_elevation_offsets if flo < best_e + o < fhi and lo_b <= best_e + o <= hi_b]
-            evaluate([(e, best_a) for e in extra], "grid:elevation")
-            final += [(round(e, 6), cache[_key(e, best_a)]) for e in extra]
             bar.update()
         bar.close()
         el, loss = min(final, key=lambda item: item[1])
@@ -219,7 +208,7 @@ class GridSearch(SearchStrategy):
         if self.refine_alternatives and self.keep > 1:
             basins = [(el, az, float(loss))]
             for e0, a0 in _alternatives(cache, el, az, self.keep - 1, self.separation):
-                basins.append(self._refine_basin(evaluate, cache, e0, a0, lo_b, hi_b))
+                basins.append(self._refine_basin(evaluate, cache, e0, a0, bounds))
             basins.sort(key=lambda b: b[2])
             (el, az, loss), others = basins[0], basins[1:]
             alternatives = [(e, a) for e, a, _ in others]
@@ -230,26 +219,28 @@ class GridSearch(SearchStrategy):
             alternatives=alternatives,
         )
 
+    def _final_elevation(self, evaluate: Any, cache: dict[tuple[float, float], float], elevation: float, azimuth: float,
+                         bounds: Bounds, stage: str) -> list[tuple[float, float]]:
+        """The final elevation round at ``azimuth`` around ``elevation``: ``(elevation, loss)`` of it and of each offset."""
+        final = [(elevation, cache[_key(elevation, azimuth)])]
+        if self.final_elevation_offsets:
+            (flo, fhi), (lo_b, hi_b) = self.final_elevation_bounds, bounds.elevation
+            extra = [elevation + o for o in self.final_elevation_offsets
+                     if flo < elevation + o < fhi and lo_b <= elevation + o <= hi_b]
+            evaluate([(e, azimuth) for e in extra], stage)
+            final += [(round(e, 6), cache[_key(e, azimuth)]) for e in extra]
+        return final
+
     def _refine_basin(self, evaluate: Any, cache: dict[tuple[float, float], float], e0: float, a0: float,
-                      lo_b: float, hi_b: float) -> tuple[float, float, float]:
+                      bounds: Bounds) -> tuple[float, float, float]:
         """The azimuth rounds and the final elevation round in the basin around ``(e0, a0)``: its best ``(el, az, loss)``."""
         e0 = round(float(e0), 6)
 
         def near(a: float) -> bool:
             return abs((a - a0 + 180.0) % 360.0 - 180.0) <= self.separation / 2.0
 
-        def best() -> tuple[float, float]:
-            items = [(a, v) for (ee, a), v in cache.items() if ee == e0 and near(a)]
-            return min(items, key=lambda item: item[1])
-
         for r, offsets in enumerate(self.azimuth_rounds):
-            evaluate([(e0, best()[0] + o) for o in offsets], f"grid:basin:azimuth{r + 1}")
-        a_best, v_best = best()
-        final = [(e0, v_best)]
-        if self.final_elevation_offsets:
-            flo, fhi = self.final_elevation_bounds
-            extra = [e0 + o for o in self.final_elevation_offsets if flo < e0 + o < fhi and lo_b <= e0 + o <= hi_b]
-            evaluate([(e, a_best) for e in extra], "grid:basin:elevation")
-            final += [(round(e, 6), cache[_key(e, a_best)]) for e in extra]
-        e, v = min(final, key=lambda item: item[1])
+            evaluate([(e0, _best_at(cache, e0, near)[0] + o) for o in offsets], f"grid:basin:azimuth{r + 1}")
+        a_best, _ = _best_at(cache, e0, near)
+        e, v = min(self._final_elevation(evaluate, cache, e0, a_best, bounds, "grid:basin:elevation"), key=lambda item: item[1])
         return float(e), float(a_best) % 360.0, float(v)
