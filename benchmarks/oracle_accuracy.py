@@ -8,14 +8,16 @@ per query). Example (the full-size run of the end-to-end test)::
 
 Anything after ``--`` is passed to ``Gen2SM.from_config`` as overrides (e.g. ``score=one_side``).
 An object ``pybullet:PATH`` is a mesh file of ``pybullet_data`` (e.g. ``pybullet:bunny.obj``,
-``pybullet:lego/lego.obj``). Issue 11's acceptance runs (held-out objects, rolled queries, views
-from below)::
+``pybullet:lego/lego.obj``). Issue 11's acceptance runs (held-out objects, the query elevation
+unknown; rolled queries and views from below; the README's table)::
 
-    python benchmarks/oracle_accuracy.py --preset light --seed 1 --queries 4 --reference-elevation 5 45 \
-        --objects procedural:620000 procedural:620001 procedural:620002 pybullet:bunny.obj \
-        pybullet:teddy2_VHACD_CHs.obj pybullet:objects/mug.obj pybullet:lego/lego.obj -- n_views=16 backbone.latent_scale=0.1
-    python benchmarks/oracle_accuracy.py ... --query-elevation -45 75 --query-roll -45 45 --known-query-elevation \
-        -- score=one_side roll=grid search.strategies.grid.schedule=sphere
+    python benchmarks/oracle_accuracy.py --preset light --seed 4 --queries 4 --reference-elevation 5 45 \
+        --query-elevation 0 60 --objects procedural:680000 procedural:680001 procedural:680002 \
+        pybullet:random_urdfs/610/610.obj pybullet:random_urdfs/611/611.obj pybullet:random_urdfs/612/612.obj \
+        pybullet:random_urdfs/613/613.obj -- n_views=16 backbone.latent_scale=0.1
+    python benchmarks/oracle_accuracy.py --preset light --seed 7 --queries 4 --reference-elevation 5 45 \
+        --query-elevation -45 75 --query-roll -45 45 --objects procedural:690000 ... pybullet:random_urdfs/623/623.obj \
+        -- n_views=16 backbone.latent_scale=0.1 score=one_side roll=grid search.strategies.grid.schedule=sphere
 """
 
 from __future__ import annotations

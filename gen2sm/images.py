@@ -327,12 +327,19 @@ def look_at_warp(
 
 
 def look_at_warp_and_camera(
-    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False, size: int | None = None
+    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False, size: int | None = None,
+    roll: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray]:
     """:func:`look_at_warp` plus the looked-at camera's ``(3, 3)`` intrinsics, in pixels of the warp resized to ``size``
-    (default: the warp's own side ``S``)."""
-    H, K_new, rect, bbox, side = look_at_homography(mask, K, margin=margin, exact=exact)
-    warp, warp_mask = _warp_on_white(rgb, mask, H, side)
+    (default: the warp's own side ``S``).
+
+    With a ``roll`` (degrees) the camera is first turned about its optical axis (:func:`_roll_camera`):
+    the look-at frames the object in the turned camera's image (its bbox, ``rect`` and the returned
+    bbox are the turned camera's), and the image is resampled once, by the two homographies composed.
+    """
+    pre, K_geo, mask_geo = _roll_camera(mask, K, roll) if roll else (np.eye(3), K, mask)
+    H, K_new, rect, bbox, side = look_at_homography(mask_geo, K_geo, margin=margin, exact=exact)
+    warp, warp_mask = _warp_on_white(rgb, mask, H @ pre, side)
     K_out = K_new.copy()
     K_out[:2] *= (side if size is None else size) / side
     return warp, warp_mask, rect, bbox, K_out
@@ -457,11 +464,13 @@ def load_view(
     original = {"image": rgb, "mask": m, "K": Km.copy(),
                 "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
                              "white_threshold": white_threshold, "min_object_size": min_object_size}}
+    warp_K = Km
     if roll != 0.0:
-        rgb, m, Km = _roll_image(rgb, m, Km, roll)
-        if not m.any():
+        _, warp_K, rolled_mask = _roll_camera(m, Km, roll)
+        if not rolled_mask.any():
             raise ValueError(f"no object left in {name or default_name} after a roll of {roll:g} degrees")
-    warp, warp_mask, rect, bbox, K_image = look_at_warp_and_camera(rgb, m, Km, margin=margin, exact=exact_look_at, size=size)
+    warp, warp_mask, rect, bbox, K_image = look_at_warp_and_camera(rgb, m, Km, margin=margin, exact=exact_look_at, size=size,
+                                                                   roll=roll)
     if "pose" in meta_all:
         meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect @ geometry.rotation_z(roll))
     out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
@@ -470,7 +479,7 @@ def load_view(
         image=score_image(warp, size),
         generation_image=_to_tensor(generation_thumbnail(warp, size)),
         mask=torch.from_numpy(out_mask),
-        K=torch.from_numpy(Km.copy()),
+        K=torch.from_numpy(warp_K.copy()),
         rect=rect,
         bbox=bbox,
         elevation=elevation,
@@ -482,17 +491,20 @@ def load_view(
     )
 
 
-def _roll_image(rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The image seen by its camera turned by ``roll`` degrees about the optical axis: ``(rgb, mask, K)`` of a
-    canvas that holds all of it (the homography ``K' R_z(roll) K⁻¹``, white outside)."""
+def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera turned by ``roll`` degrees about its optical axis, on a canvas that holds all of the image:
+    ``(H, K', mask')`` with the homography ``H = K' R_z(roll) K⁻¹`` from the image to the canvas, the
+    canvas's intrinsics and the mask on it (nearest). The image itself is warped later, once, by the
+    look-at homography composed with ``H``."""
     h, w = mask.shape
     side = int(np.ceil(np.hypot(w, h))) + 2
     K_new = K.copy()
     K_new[0, 2] += (side - w) / 2.0
     K_new[1, 2] += (side - h) / 2.0
     H = K_new @ geometry.rotation_z(roll).numpy() @ np.linalg.inv(K)
-    out, out_mask = _warp_on_white(rgb, mask, H, side)
-    return out, out_mask.astype(bool), K_new
+    rolled = cv2.warpPerspective(mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST,
+                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return H, K_new, rolled.astype(bool)
 
 
 def _warp_on_white(rgb: np.ndarray, mask: np.ndarray, H: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,11 @@ def test_one_side_brings_its_search_unless_one_is_named():
     assert list(compose("light", ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the default
     assert list(compose("demo", ["score=two_side"]).search.strategies) == ["grid"]  # the demo preset's own choice
     assert list(compose("light", ["search=grid_trust"]).search.strategies) == ["grid", "trust"]
+    # what each brings: one-side's narrow basins get the azimuth round at every coarse elevation and a
+    # cautious model restart; two-side's half-view gradients restart the model after every rejection
+    one, two = compose("light", ["score=one_side"]).search.strategies, compose("light", []).search.strategies
+    assert one.grid.refine_all_elevations and one.grid.refine_alternatives and one.trust.reset_cos == 0.5
+    assert not two.grid.get("refine_all_elevations", False) and two.trust.reset_cos == 1.0
 
 
 def test_pose_score_is_the_loss_at_the_returned_pose_on_all_terms():

@@ -12,18 +12,24 @@ and every objective draws the same fixed noise, so losses compare across rolls).
 :class:`RollSearch` drives a viewpoint search over rolls:
 
 1. **coarse roll grid**: for each :math:`\rho` in ``range`` by ``step`` the *first* strategy of the
-   viewpoint search (the grid) runs on the query rolled by :math:`\rho`; the roll with the lowest
-   loss wins;
-2. a **joint CMA-ES** over (elevation, azimuth, roll) from that start (``iterations`` generations
-   of ``popsize``, each candidate its own rolled query): near the poles a roll and an azimuth
-   change look alike, so they are refined together, not one after the other;
-3. the **rest of the viewpoint search** (the refinement) on the query at the chosen roll.
+   viewpoint search (the grid) runs on the query rolled by :math:`\rho`;
+2. a **joint CMA-ES** over (elevation, azimuth, roll) from each of the best ``keep`` starts
+   (``iterations`` generations of ``popsize``, each candidate its own rolled query): near the poles
+   a roll and an azimuth change look alike, so they are refined together, not one after the other.
+   The starts are drawn from every coarse roll's result *and its alternatives* (the grid's other
+   azimuth basins, ``GridSearch(keep=...)``), best loss first, skipping one in the same basin
+   (within ``separation`` degrees of azimuth) at a neighbouring roll (within ``step``) of a start
+   already taken: the coarse grid's losses of a near-symmetric object's mirror basin, or of the
+   roll-and-azimuth valley near the poles, are too close to trust the best one alone.
+   The best start's CMA-ES then runs on for ``extra_iterations`` generations (screen all, converge one);
+3. the **rest of the viewpoint search** (the refinement) on the query at the best end's roll, from
+   its viewpoint (the basins were compared in step 2, each with its own roll).
 
 The estimated query roll is :math:`\psi = -\rho` (:attr:`gen2sm.estimator.PoseEstimate.roll`, in
 :meth:`gen2sm.data.synthetic.Renderer.render`'s convention), and the returned rotation includes it
 (:func:`gen2sm.geometry.relative_rotation`). Off by default (``roll=grid`` turns it on): it
-multiplies the grid's rows by the number of coarse rolls and adds ``iterations × popsize``
-candidates.
+multiplies the grid's rows by the number of coarse rolls and adds ``(keep × iterations +
+extra_iterations) × popsize`` candidates.
 """
 
 from __future__ import annotations
@@ -59,14 +65,19 @@ class RollSearch:
             is the negative.
         step: spacing of the coarse grid, degrees.
         iterations, popsize, sigma: the joint CMA-ES over (elevation, azimuth, roll) that follows
-            the coarse grid (``iterations=0`` skips it).
+            the coarse grid, from each start (``iterations=0`` skips it).
+        extra_iterations: more generations for the best start's CMA-ES after all have run
+            ``iterations`` (the starts are screened cheaply, the best one is converged).
         seed: the CMA-ES seed (a positive integer).
-        keep: how many of the best coarse rolls the joint CMA-ES starts from (the best end wins):
-            near the poles a wrong roll with a compensating azimuth may win the coarse grid.
+        keep: how many starts the joint CMA-ES runs from (the best end wins; module docstring):
+            near the poles a wrong roll with a compensating azimuth may win the coarse grid, and a
+            near-symmetric object's mirror basin may beat the true one at the coarse resolution.
+        separation: azimuth degrees within which two starts at neighbouring rolls count as one basin.
     """
 
     def __init__(self, range: tuple[float, float] | list[float] = (-45.0, 45.0), step: float = 15.0,
-                 iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 1) -> None:
+                 iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 1,
+                 separation: float = 60.0, extra_iterations: int = 0) -> None:
         lo, hi = (float(v) for v in range)
         check_finite([lo, hi, step, sigma], "roll search settings")
         if not lo <= hi:
@@ -78,9 +89,15 @@ class RollSearch:
         if not sigma > 0:
             raise ValueError(f"sigma must be positive, got {sigma}")
         self.range, self.step, self.iterations, self.sigma = (lo, hi), float(step), iterations, float(sigma)
+        if isinstance(extra_iterations, bool) or not isinstance(extra_iterations, int) or extra_iterations < 0:
+            raise ValueError(f"extra_iterations must be an integer >= 0, got {extra_iterations!r}")
+        self.extra_iterations = extra_iterations
         self.popsize = check_positive_int(popsize, "popsize", integral_floats=False)
         self.seed = check_positive_int(seed, "seed", integral_floats=False)
         self.keep = check_positive_int(keep, "keep", integral_floats=False)
+        if not 0.0 <= separation <= 180.0:
+            raise ValueError(f"separation must be in [0, 180] degrees, got {separation}")
+        self.separation = float(separation)
 
     @property
     def coarse_rolls(self) -> list[float]:
@@ -114,16 +131,17 @@ class RollSearch:
             coarse_results.append((rho, r))
         coarse_results.sort(key=lambda item: item[1].loss)  # stable: ties keep the grid's order
 
-        # 2. a joint CMA-ES over (elevation, azimuth, roll) from the best `keep` rolls: near the poles a
-        #    roll and an azimuth change look alike, so they are refined together
+        # 2. a joint CMA-ES over (elevation, azimuth, roll) from the best `keep` starts of all rolls and
+        #    basins: near the poles a roll and an azimuth change look alike, so they are refined together
         rho, result = coarse_results[0]
         if self.iterations > 0:
-            ends = []
-            for rho0, r0 in coarse_results[: self.keep]:
-                end_rho, end, used = self._joint(objective_for, rho0, r0, bounds, trace, progress)
-                rows += used
-                ends.append((end_rho, end))
-            rho, result = min(ends, key=lambda item: item[1].loss)
+            runs = [self._joint(objective_for, rho0, r0, bounds, trace, progress) for rho0, r0 in self._starts(coarse_results)]
+            best = min(runs, key=lambda j: j.best[0])
+            # the best start's CMA-ES runs on: its covariance has learnt the valley (near the poles a long
+            # one, where a roll trades for an azimuth)
+            self._generations(best, objective_for, self.extra_iterations, bounds, trace, progress)
+            rows += sum(j.rows for j in runs)
+            rho, result = best.result()
 
         # 3. the rest of the viewpoint search at that roll
         if rest is not None:
@@ -133,33 +151,79 @@ class RollSearch:
             result = refined
         return RollResult(result.elevation, result.azimuth, result.loss, trace, rows, result.d_radius, roll=float(rho))
 
+    def _starts(self, coarse_results: list[tuple[float, SearchResult]]) -> list[tuple[float, SearchResult]]:
+        """The joint stage's starts: the best ``keep`` of every coarse roll's result and alternatives
+        (those evaluated in its trace), one per basin of neighbouring rolls (module docstring)."""
+        def azimuth_gap(a: float, b: float) -> float:
+            return abs((a - b + 180.0) % 360.0 - 180.0)
+
+        entries = []  # (loss, order, roll, result)
+        for rho, r in coarse_results:
+            entries.append((float(r.loss), len(entries), rho, r))
+            for e, a in r.alternatives:
+                losses = [ev.loss for ev in r.trace if abs(ev.elevation - e) < 1e-6 and azimuth_gap(ev.azimuth, a) < 1e-6]
+                if losses:  # an alternative the coarse stage did not evaluate cannot be ranked: skipped
+                    entries.append((float(min(losses)), len(entries), rho,
+                                    SearchResult(float(e), float(a), float(min(losses)), [], 0, r.d_radius)))
+        entries.sort(key=lambda item: (item[0], item[1]))
+        starts: list[tuple[float, SearchResult]] = []
+        for _, _, rho, r in entries:
+            if len(starts) == self.keep:
+                break
+            if any(abs(rho - rho_s) <= self.step + 1e-9 and azimuth_gap(r.azimuth, r_s.azimuth) < self.separation
+                   for rho_s, r_s in starts):
+                continue  # the same basin at a neighbouring roll as a start already taken
+            starts.append((rho, r))
+        return starts
+
     def _joint(self, objective_for: Callable[[float], Any], rho: float, start: SearchResult, bounds: Bounds,
-               trace: list[Evaluation], progress: bool) -> tuple[float, SearchResult, int]:
+               trace: list[Evaluation], progress: bool) -> _Joint:
+        """A joint CMA-ES over (elevation, azimuth, roll) from ``(start, rho)``, run for ``iterations`` generations."""
         import cma
 
         lo, hi = bounds.elevation
         es = cma.CMAEvolutionStrategy(
             [float(start.elevation), float(start.azimuth), float(rho)], self.sigma,
             {"popsize": self.popsize, "seed": self.seed, "bounds": [[lo, None, None], [hi, None, None]], "verbose": -9,
-             "maxiter": self.iterations, "tolfun": 0, "tolx": 0, "tolflatfitness": 10**9},
+             "tolfun": 0, "tolx": 0, "tolflatfitness": 10**9},
         )
-        best = (float(start.loss), float(start.elevation), float(start.azimuth), float(rho))
-        rows = 0
+        joint = _Joint(es, (float(start.loss), float(start.elevation), float(start.azimuth), float(rho)), start.d_radius)
+        self._generations(joint, objective_for, self.iterations, bounds, trace, progress)
+        return joint
+
+    def _generations(self, joint: _Joint, objective_for: Callable[[float], Any], n: int, bounds: Bounds,
+                     trace: list[Evaluation], progress: bool) -> None:
+        """Run ``n`` more generations of ``joint``'s CMA-ES (each candidate its own rolled query)."""
+        lo, hi = bounds.elevation
         t = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
-        for gen in tqdm(range(self.iterations), desc="roll cma-es", disable=not progress, leave=False):
-            xs = es.ask()
+        for _ in tqdm(range(n), desc="roll cma-es", disable=not progress, leave=False):
+            xs = joint.es.ask()
             values = []
             for x in xs:
                 e, a, r = float(np.clip(x[0], lo, hi)), float(x[1]) % 360.0, float(x[2])
                 objective = SearchStrategy.stage_of(objective_for(r), "search")
                 before = objective.rows
                 with torch.no_grad():
-                    v = float(torch.as_tensor(objective(t(e), t(a), t(start.d_radius))).reshape(-1)[0])
-                rows += objective.rows - before
-                trace.append(Evaluation(f"roll{r:+.3g}:cma:{gen}", e, a, v, start.d_radius))
+                    v = float(torch.as_tensor(objective(t(e), t(a), t(joint.d_radius))).reshape(-1)[0])
+                joint.rows += objective.rows - before
+                trace.append(Evaluation(f"roll{r:+.3g}:cma:{joint.generation}", e, a, v, joint.d_radius))
                 values.append(v)
-                if v < best[0]:
-                    best = (v, e, a, r)
-            es.tell(xs, values)
-        f, e, a, r = best
-        return r, SearchResult(e, a, f, [], 0, start.d_radius, list(start.alternatives)), rows
+                if v < joint.best[0]:
+                    joint.best = (v, e, a, r)
+            joint.es.tell(xs, values)
+            joint.generation += 1
+
+
+@dataclasses.dataclass
+class _Joint:
+    """A joint CMA-ES run: the strategy, its best ``(loss, elevation, azimuth, roll)`` so far, rows spent."""
+
+    es: Any
+    best: tuple[float, float, float, float]
+    d_radius: float
+    rows: int = 0
+    generation: int = 0
+
+    def result(self) -> tuple[float, SearchResult]:
+        f, e, a, r = self.best
+        return r, SearchResult(e, a, f, [], 0, self.d_radius)

@@ -14,7 +14,10 @@ views and one weighting only. This refinement's steps do not depend on the loss 
    whose curvature :math:`s^\top y` is positive, which turns the zig-zag of plain normalised steps
    in an elongated valley into a few steps along it; the elevation is clamped to the bounds;
 3. if :math:`f(x') < f(x)`, accept it and widen the radius (:math:`r \leftarrow \min(\gamma_+ r,
-   r_{max})`); otherwise narrow it (:math:`r \leftarrow \gamma_- \min(r, \lVert s\rVert)`);
+   r_{max})`); otherwise narrow it (:math:`r \leftarrow \gamma_- \min(r, \lVert s\rVert)`) and, if
+   the failed step was more than :math:`\arccos(`\ ``reset_cos``\ :math:`)` away from :math:`-g_u`,
+   restart the model (:math:`H \leftarrow (r / \lVert g_u\rVert) I`): a model learned from noisy
+   gradients can point across the valley and keep every later step tiny;
 4. stop when the tries are spent or when :math:`r < r_{min}`.
 
 Each try is one loss-and-gradient evaluation (the gradient at an accepted point is the next step's
@@ -67,13 +70,19 @@ class TrustRegionRefine(SearchStrategy):
         term_stride: use every ``term_stride``-th term of the objective's sum (e.g. every other
             intermediate view with 2; the same terms at every try, so steps compare), which divides
             the refinement's rows by about that much; 1 uses all.
+        reset_cos: after a try that does not lower the loss and whose step made a cosine below
+            this with the steepest descent direction, start the quasi-Newton model again (the next
+            try steps down the gradient by the narrowed radius). A curvature learned from noisy
+            gradients (a finite-difference oracle's, or a few terms' with ``term_stride``) can
+            otherwise point across the valley and keep every later step tiny; a good model's step
+            that merely overshoots keeps its model. 0 never resets, 1 resets after every rejection.
     """
 
     purpose = "refine"
 
     def __init__(self, iterations: int = 8, step: float = 2.0, min_step: float = 0.05, max_step: float = 8.0,
                  grow: float = 2.0, shrink: float = 0.25, starts: int = 1, term_stride: int = 1,
-                 alternative_ratio: float = math.inf, sphere_metric: bool = True) -> None:
+                 alternative_ratio: float = math.inf, sphere_metric: bool = True, reset_cos: float = 0.5) -> None:
         self.iterations = check_positive_int(iterations, "iterations", integral_floats=False)
         self.term_stride = check_positive_int(term_stride, "term_stride", integral_floats=False)
         self.starts = check_positive_int(starts, "starts", integral_floats=False)
@@ -86,6 +95,9 @@ class TrustRegionRefine(SearchStrategy):
         if not alternative_ratio >= 1.0:
             raise ValueError(f"alternative_ratio must be >= 1, got {alternative_ratio}")
         self.alternative_ratio, self.sphere_metric = float(alternative_ratio), bool(sphere_metric)
+        if not 0.0 <= reset_cos <= 1.0:
+            raise ValueError(f"reset_cos must be in [0, 1], got {reset_cos}")
+        self.reset_cos = float(reset_cos)
 
     def _terms(self, objective: SearchObjective) -> Any:
         n = int(getattr(objective, "n_terms", 1))
@@ -136,6 +148,10 @@ class TrustRegionRefine(SearchStrategy):
                 radius = min(radius * self.grow, self.max_step)
             else:
                 radius = min(radius, float(s_u.norm())) * self.shrink
+                # the model's step strayed from steepest descent and failed: start the model again (the
+                # next try steps down the gradient by the narrowed radius)
+                if self.reset_cos >= 1.0 or -float(p @ gu) < self.reset_cos * float(p.norm()) * float(gu.norm()):
+                    H = eye * (radius / max(float(gu.norm()), 1e-300))
         return el, az, f, used
 
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:

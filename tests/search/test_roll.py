@@ -4,6 +4,7 @@ import pytest
 from _toy import Quadratic
 
 from gen2sm.search import Candidate, Chain, GridSearch, RollSearch, TrustRegionRefine
+from gen2sm.search.base import Evaluation, SearchResult
 
 
 class RolledQuadratic(Quadratic):
@@ -45,9 +46,10 @@ def test_roll_search_rows_add_up_and_is_deterministic():
         return objectives[-1]
 
     search = Chain([GridSearch(), TrustRegionRefine()])
-    res = RollSearch(step=45.0, iterations=2, popsize=4).run(objective_for, search, Candidate(30.0))
-    assert res.rows == sum(o.rows for o in objectives) > 0
-    again = RollSearch(step=45.0, iterations=2, popsize=4).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+    settings = dict(step=45.0, iterations=2, popsize=4, keep=2, separation=0.0, extra_iterations=2)
+    res = RollSearch(**settings).run(objective_for, search, Candidate(30.0))
+    assert res.rows == sum(o.rows for o in objectives) > 0  # every start, the extra generations and the refinement
+    again = RollSearch(**settings).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
     assert (again.roll, again.elevation, again.azimuth) == (res.roll, res.elevation, res.azimuth)
     no_joint = RollSearch(step=45.0, iterations=0).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
     assert no_joint.roll in RollSearch(step=45.0).coarse_rolls
@@ -62,13 +64,44 @@ def test_coarse_rolls_and_bad_settings():
         RollSearch(step=0.0)
     with pytest.raises(ValueError, match="iterations must be an integer >= 0"):
         RollSearch(iterations=-1)
+    with pytest.raises(ValueError, match="extra_iterations must be an integer >= 0"):
+        RollSearch(extra_iterations=1.5)
     with pytest.raises(ValueError, match="popsize must be a positive integer"):
         RollSearch(popsize=0)
     with pytest.raises(ValueError, match="keep must be a positive integer"):
         RollSearch(keep=0)
+    with pytest.raises(ValueError, match=r"separation must be in \[0, 180\]"):
+        RollSearch(separation=200.0)
 
 
 def test_keep_starts_the_joint_search_from_several_rolls():
     search = Chain([GridSearch(), TrustRegionRefine()])
-    res = RollSearch(step=45.0, iterations=2, popsize=4, keep=2).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
-    assert len([e for e in res.trace if ":cma:" in e.stage]) == 2 * 2 * 4  # two joint runs of 2 x 4
+    def joint_evaluations(**kw):
+        res = RollSearch(step=45.0, iterations=2, popsize=4, keep=2, **kw).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+        return len([e for e in res.trace if ":cma:" in e.stage])
+
+    assert joint_evaluations(separation=0.0) == 2 * 2 * 4  # two joint runs of 2 x 4
+    assert joint_evaluations() == 1 * 2 * 4  # the second best is the same basin at a neighbouring roll
+    # the best start's CMA-ES runs on for 3 more generations, the other start's does not
+    assert joint_evaluations(separation=0.0, extra_iterations=3) == 2 * 2 * 4 + 3 * 4
+
+
+def _coarse(el, az, loss, alternatives=()):
+    """A coarse stage's result whose trace holds it and its alternatives ``(el, az, loss)``."""
+    trace = [Evaluation("grid:coarse", el, az, loss)] + [Evaluation("grid:coarse", e, a, v) for e, a, v in alternatives]
+    return SearchResult(el, az, loss, trace, 0, 0.0, [(e, a) for e, a, _ in alternatives])
+
+
+def test_joint_starts_take_every_rolls_basins_one_per_basin_of_neighbouring_rolls():
+    coarse = [(-15.0, _coarse(30.0, 60.0, 1.0, [(30.0, 240.0, 2.0)])),
+              (0.0, _coarse(30.0, 70.0, 1.5, [(30.0, 250.0, 1.8), (10.0, 330.0, 9.0)])),
+              (30.0, _coarse(30.0, 65.0, 3.0))]
+    coarse[1][1].alternatives.append((45.0, 150.0))  # not in its trace: it cannot be ranked
+    starts = RollSearch(step=15.0, keep=4)._starts(coarse)
+    # (0, 70) is (-15, 60)'s basin at a neighbouring roll, (-15, 240) is (0, 250)'s; (30, 65) is two rolls away
+    assert [(rho, r.elevation, r.azimuth, r.loss) for rho, r in starts] == [
+        (-15.0, 30.0, 60.0, 1.0), (0.0, 30.0, 250.0, 1.8), (30.0, 30.0, 65.0, 3.0), (0.0, 10.0, 330.0, 9.0)]
+    assert [(rho, r.azimuth) for rho, r in RollSearch(step=15.0, keep=2)._starts(coarse)] == [(-15.0, 60.0), (0.0, 250.0)]
+    # with no separation every start is its own basin
+    assert [(rho, r.azimuth) for rho, r in RollSearch(step=15.0, keep=3, separation=0.0)._starts(coarse)] == [
+        (-15.0, 60.0), (0.0, 70.0), (0.0, 250.0)]

@@ -116,6 +116,52 @@ def test_alternatives_far_worse_than_the_start_are_not_refined():
     assert first < 7 and second == 10 - first
 
 
+def _first_steps(res, start):
+    """The first two tries' steps from the start, in degrees of arc at the start (the first is rejected below)."""
+    c = math.cos(math.radians(start[0]))
+    tries = [e for e in res.trace if not e.stage.endswith("start")]
+    return [(e.elevation - start[0], c * ((e.azimuth - start[1] + 180.0) % 360.0 - 180.0)) for e in tries[:2]], tries
+
+
+@pytest.mark.parametrize("reset", [1.0, 0.0])
+def test_a_rejected_try_restarts_the_model_from_steepest_descent(reset):
+    # the first step (4 degrees) overshoots a minimum 1.6 degrees away and is rejected; with the reset the
+    # second try steps exactly down the gradient at the start, by the narrowed radius (0.25 x 4 = 1 degree)
+    f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
+    start = (29.0, 101.3)
+    res = TrustRegionRefine(iterations=6, step=4.0, shrink=0.25, reset_cos=reset).run(f, Candidate(*start))
+    (s1, s2), tries = _first_steps(res, start)
+    assert tries[0].loss > res.trace[0].loss and math.hypot(*s1) == pytest.approx(4.0)  # rejected
+    c = math.cos(math.radians(start[0]))
+    g = (2 * f.a * (start[0] - f.e0), 2 * f.b * ((start[1] - f.a0 + 180.0) % 360.0 - 180.0) / c)
+    cos = -(s2[0] * g[0] + s2[1] * g[1]) / (math.hypot(*s2) * math.hypot(*g))
+    if reset:
+        assert cos == pytest.approx(1.0, abs=1e-9) and math.hypot(*s2) == pytest.approx(1.0, abs=1e-9)
+    else:  # the model learned from the rejected try bends the step away from steepest descent
+        assert cos < 0.999
+    assert res.loss < res.trace[0].loss
+
+
+def test_the_reset_changes_nothing_when_no_try_is_rejected():
+    f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
+    paths = []
+    for reset in (1.0, 0.0):
+        res = TrustRegionRefine(iterations=9, reset_cos=reset).run(f, Candidate(22.0, 93.0))
+        assert all(b.loss < a.loss for a, b in zip(res.trace, res.trace[1:]))  # every try accepted
+        paths.append([(e.elevation, e.azimuth) for e in res.trace])
+    assert paths[0] == paths[1]
+
+
+def test_a_rejected_step_close_to_steepest_descent_keeps_the_model():
+    # the same overshoot as above, but the first step *is* steepest descent (cosine 1): a reset_cos below 1
+    # keeps the model, whose update from the rejected try bends the second step
+    f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
+    start = (29.0, 101.3)
+    paths = [[(e.elevation, e.azimuth) for e in TrustRegionRefine(iterations=6, step=4.0, reset_cos=r).run(f, Candidate(*start)).trace]
+             for r in (0.0, 0.5, 0.99, 1.0)]
+    assert paths[0] == paths[1] == paths[2] != paths[3]
+
+
 def test_bad_settings():
     with pytest.raises(ValueError, match="min_step <= step <= max_step"):
         TrustRegionRefine(step=10.0, max_step=5.0)
@@ -125,6 +171,9 @@ def test_bad_settings():
         TrustRegionRefine(term_stride=0)
     with pytest.raises(ValueError, match="alternative_ratio must be >= 1"):
         TrustRegionRefine(alternative_ratio=0.5)
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=r"reset_cos must be in \[0, 1\]"):
+            TrustRegionRefine(reset_cos=bad)
     with pytest.raises(ValueError, match="needs an initial elevation"):
         TrustRegionRefine().run(Quadratic(), Candidate(None))
     with pytest.raises(ValueError, match="keep must be a positive integer"):

@@ -3,7 +3,8 @@
 # rounds), a local CMA-ES around the best (one-side's loss valleys run diagonally in (elevation,
 # azimuth) and the grid may settle on a wrong elevation, which the CMA-ES's spread recovers), then
 # the bounded trust-region refinement (gen2sm.search.trust_region) from the CMA-ES's best and the
-# other basin when it starts within 4x. Its rows stay within those of grid_cma_sgd.
+# other basin when it starts within 4x; a rejected try whose step strayed over 60 degrees from
+# steepest descent restarts its quasi-Newton model (reset_cos: 0.5). Its rows stay within those of grid_cma_sgd.
 _target_: gen2sm.search.Chain
 strategies:
   grid:
@@ -13,6 +14,7 @@ strategies:
     keep: 2
     separation: 60.0
     refine_alternatives: true
+    refine_all_elevations: true   # the azimuth round at every coarse elevation: one-side's basins are narrow
   cma:
     _target_: gen2sm.search.CMASearch
     iterations: 4
@@ -32,3 +34,4 @@ strategies:
     term_stride: 1
     alternative_ratio: 4.0
     sphere_metric: true
+    reset_cos: 0.5

@@ -4,7 +4,8 @@
 # (gen2sm.search.trust_region): BFGS steps in degrees of arc whatever the loss scale, never uphill;
 # 13 tries in all, shared with the second basin when it starts within 4x of the first (which may use
 # 9, and leaves the second what it does not use); one loss-and-gradient evaluation per start and per
-# try, on every other intermediate view. Its rows stay within those of the official grid_sgd
+# try, on every other intermediate view; a rejected try restarts its quasi-Newton model (reset_cos: 1,
+# as half the views' gradients are noisy). Its rows stay within those of the official grid_sgd
 # (benchmarks/rows_per_query.py).
 _target_: gen2sm.search.Chain
 strategies:
@@ -27,3 +28,4 @@ strategies:
     term_stride: 2
     alternative_ratio: 4.0
     sphere_metric: true
+    reset_cos: 1.0
