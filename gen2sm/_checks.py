@@ -75,6 +75,13 @@ def check_shape(x: torch.Tensor | np.ndarray, shape: Sequence[int | None], name:
         raise ValueError(f"{name} must have shape {want}, got {got}")
 
 
+def check_nonnegative_int(x: Any, name: str) -> int:
+    """Return ``x``, raising unless it is a Python ``int`` ``>= 0`` (never ``bool``)."""
+    if isinstance(x, bool) or not isinstance(x, int) or x < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {x!r}")
+    return int(x)
+
+
 def check_positive_int(x: Any, name: str, integral_floats: bool = True) -> int:
     """Return ``x`` as an int, raising unless it is a positive integer.
 

@@ -337,12 +337,22 @@ def look_at_warp_and_camera(
     the look-at frames the object in the turned camera's image (its bbox, ``rect`` and the returned
     bbox are the turned camera's), and the image is resampled once, by the two homographies composed.
     """
+    return _look_at(rgb, mask, K, margin=margin, exact=exact, size=size, roll=roll)[:5]
+
+
+def _look_at(
+    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float, exact: bool, size: int | None, roll: float,
+    name: str = "the image",
+) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray, np.ndarray]:
+    """:func:`look_at_warp_and_camera`'s outputs and the intrinsics of the (turned) camera the look-at starts from."""
     pre, K_geo, mask_geo = _roll_camera(mask, K, roll) if roll else (np.eye(3), K, mask)
+    if roll and not mask_geo.any():
+        raise ValueError(f"no object left in {name} after a roll of {roll:g} degrees")
     H, K_new, rect, bbox, side = look_at_homography(mask_geo, K_geo, margin=margin, exact=exact)
     warp, warp_mask = _warp_on_white(rgb, mask, H @ pre, side)
     K_out = K_new.copy()
     K_out[:2] *= (side if size is None else size) / side
-    return warp, warp_mask, rect, bbox, K_out
+    return warp, warp_mask, rect, bbox, K_out, K_geo
 
 
 def _to_tensor(a: np.ndarray) -> torch.Tensor:
@@ -464,13 +474,8 @@ def load_view(
     original = {"image": rgb, "mask": m, "K": Km.copy(),
                 "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
                              "white_threshold": white_threshold, "min_object_size": min_object_size}}
-    warp_K = Km
-    if roll != 0.0:
-        _, warp_K, rolled_mask = _roll_camera(m, Km, roll)
-        if not rolled_mask.any():
-            raise ValueError(f"no object left in {name or default_name} after a roll of {roll:g} degrees")
-    warp, warp_mask, rect, bbox, K_image = look_at_warp_and_camera(rgb, m, Km, margin=margin, exact=exact_look_at, size=size,
-                                                                   roll=roll)
+    warp, warp_mask, rect, bbox, K_image, warp_K = _look_at(rgb, m, Km, margin=margin, exact=exact_look_at, size=size,
+                                                             roll=roll, name=name or default_name)
     if "pose" in meta_all:
         meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect @ geometry.rotation_z(roll))
     out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)

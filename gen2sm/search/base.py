@@ -62,6 +62,12 @@ class SearchObjective(Protocol):
         ...
 
 
+def azimuth_gap(a: float, b: float) -> float:
+    """The unsigned angle between two azimuths in degrees, in ``[0, 180]`` (plain floats, for search bookkeeping;
+    :func:`gen2sm.geometry.azimuth_difference` is the tensor version)."""
+    return abs((float(a) - float(b) + 180.0) % 360.0 - 180.0)
+
+
 def _leaf(x: Any) -> torch.Tensor:
     return as_float_tensor(x, "candidate", torch.float64).detach().reshape(-1).clone().requires_grad_(True)
 

@@ -28,7 +28,7 @@ import torch
 from tqdm.auto import tqdm
 
 from gen2sm._checks import check_positive_int
-from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchObjective, SearchStrategy
+from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchResult, SearchObjective, SearchStrategy, azimuth_gap
 
 __all__ = ["GridSearch", "SCHEDULES"]
 
@@ -56,7 +56,7 @@ def _alternatives(cache: dict[tuple[float, float], float], elevation: float, azi
     """Up to ``k`` evaluated viewpoints, best first, each at least ``separation`` degrees of azimuth from the
     chosen one and from each other (other basins: a near-symmetric object's mirror pose)."""
     def far(a: float, b: float) -> bool:
-        return abs((a - b + 180.0) % 360.0 - 180.0) >= separation
+        return azimuth_gap(a, b) >= separation
 
     out: list[tuple[float, float]] = []
     for (e, a), _ in sorted(cache.items(), key=lambda item: item[1]):
@@ -237,7 +237,7 @@ class GridSearch(SearchStrategy):
         e0 = round(float(e0), 6)
 
         def near(a: float) -> bool:
-            return abs((a - a0 + 180.0) % 360.0 - 180.0) <= self.separation / 2.0
+            return azimuth_gap(a, a0) <= self.separation / 2.0
 
         for r, offsets in enumerate(self.azimuth_rounds):
             evaluate([(e0, _best_at(cache, e0, near)[0] + o) for o in offsets], f"grid:basin:azimuth{r + 1}")

@@ -43,8 +43,8 @@ import torch
 
 from tqdm.auto import tqdm
 
-from gen2sm._checks import check_finite, check_positive_int
-from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchObjective, SearchResult, SearchStrategy
+from gen2sm._checks import check_finite, check_nonnegative_int, check_positive_int
+from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchObjective, SearchResult, SearchStrategy, azimuth_gap
 from gen2sm.search.chain import Chain
 
 __all__ = ["RollSearch", "RollResult"]
@@ -84,14 +84,11 @@ class RollSearch:
             raise ValueError(f"roll range must satisfy lo <= hi, got {range}")
         if not step > 0:
             raise ValueError(f"step must be positive, got {step}")
-        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
-            raise ValueError(f"iterations must be an integer >= 0, got {iterations!r}")
         if not sigma > 0:
             raise ValueError(f"sigma must be positive, got {sigma}")
-        self.range, self.step, self.iterations, self.sigma = (lo, hi), float(step), iterations, float(sigma)
-        if isinstance(extra_iterations, bool) or not isinstance(extra_iterations, int) or extra_iterations < 0:
-            raise ValueError(f"extra_iterations must be an integer >= 0, got {extra_iterations!r}")
-        self.extra_iterations = extra_iterations
+        self.iterations = check_nonnegative_int(iterations, "iterations")
+        self.extra_iterations = check_nonnegative_int(extra_iterations, "extra_iterations")
+        self.range, self.step, self.sigma = (lo, hi), float(step), float(sigma)
         self.popsize = check_positive_int(popsize, "popsize", integral_floats=False)
         self.seed = check_positive_int(seed, "seed", integral_floats=False)
         self.keep = check_positive_int(keep, "keep", integral_floats=False)
@@ -154,9 +151,6 @@ class RollSearch:
     def _starts(self, coarse_results: list[tuple[float, SearchResult]]) -> list[tuple[float, SearchResult]]:
         """The joint stage's starts: the best ``keep`` of every coarse roll's result and alternatives
         (those evaluated in its trace), one per basin of neighbouring rolls (module docstring)."""
-        def azimuth_gap(a: float, b: float) -> float:
-            return abs((a - b + 180.0) % 360.0 - 180.0)
-
         entries = []  # (loss, order, roll, result)
         for rho, r in coarse_results:
             entries.append((float(r.loss), len(entries), rho, r))
