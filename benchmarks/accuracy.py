@@ -184,11 +184,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default="benchmarks/results/accuracy")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    from gen2sm.backbones.zero123_tiny import load_tiny
+    from gen2sm.backbones.shipped import load_shipped
     from gen2sm.estimator import Gen2SM
 
     out = Path(args.out)
-    tiny = load_tiny(args.model)
+    tiny = load_shipped(args.model)
     meta = {"args": vars(args), "model": tiny.identity(), "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     all_results: dict[str, list[PairResult]] = {}
     for track in args.tracks:

@@ -8,8 +8,8 @@ per query). Example (the full-size run of the end-to-end test)::
 
 Anything after ``--`` is passed to ``Gen2SM.from_config`` as overrides (e.g. ``score=one_side``).
 An object ``pybullet:PATH`` is a mesh file of ``pybullet_data`` (e.g. ``pybullet:bunny.obj``,
-``pybullet:lego/lego.obj``). Issue 11's acceptance runs (held-out objects, the query elevation
-unknown; rolled queries and views from below; the README's table)::
+``pybullet:lego/lego.obj``). The README's held-out runs (the query elevation unknown; rolled queries
+and views from below)::
 
     python benchmarks/oracle_accuracy.py --preset light --seed 4 --queries 4 --reference-elevation 5 45 \
         --query-elevation 0 60 --objects procedural:680000 procedural:680001 procedural:680002 \

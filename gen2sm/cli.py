@@ -6,10 +6,13 @@
     gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...]
     gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
     gen2sm train CONFIG [KEY=VALUE ...]
-    gen2sm diagnose [MODEL] [--first-seed S] [--objects N] [--views V] [--json]
-    gen2sm demo [--out DIR]
+    gen2sm train-depth OUT_DIR [--objects N] [--views V] [--steps S]
+    gen2sm diagnose [MODEL] [--first-seed S] [--objects N] [--views V] [--predictor NAME ...] [--json]
     gen2sm elevation IMAGE [--mask PATH] [--config NAME] [KEY=VALUE ...] [--json]
+    gen2sm demo [--out DIR] [--unknown-elevations]
+    gen2sm pairs DATASET [--kind KIND] [--max-pairs N] [--out FILE]
     gen2sm eval DATASET --out RESULTS.jsonl [--config NAME] [KEY=VALUE ...] [--devices N ...]
+    gen2sm report RESULTS.jsonl ... [--out DIR]
 
 ``REF`` of ``estimate`` is a reference image or a folder written by ``prepare`` (its intermediate
 views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
@@ -24,35 +27,50 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main", "build_parser"]
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
+def _add_config(p: argparse.ArgumentParser) -> None:
+    """``--config``: the preset or YAML file the configuration is composed from."""
     p.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
+
+
+def _add_quiet(p: argparse.ArgumentParser, help: str = "no progress bars") -> None:
+    """``--quiet``: no progress bars."""
+    p.add_argument("--quiet", action="store_true", help=help)
+
+
+def _add_json(p: argparse.ArgumentParser, help: str = "print the result as JSON") -> None:
+    """``--json``: print the result as JSON."""
+    p.add_argument("--json", action="store_true", help=help)
+
+
+def _add_pair_sampling(p: argparse.ArgumentParser, seed_help: str, no_self_help: str) -> None:
+    """``--kind --max-pairs --seed --no-self``: how a dataset's pairs are read and sampled (as E2VG samples them)."""
+    p.add_argument("--kind", default="auto", choices=("auto", "gso", "navi", "folder"), help="layout (default: detected)")
+    p.add_argument("--max-pairs", type=int, default=20, help="pairs per object (default 20, as E2VG)")
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--no-self", action="store_true", help=no_self_help)
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that prepare a reference (``estimate``, ``prepare``), and the overrides epilog."""
+    _add_config(p)
     p.add_argument("--ref-elevation", type=float, default=None, metavar="DEG", help="reference camera elevation, degrees")
     p.add_argument("--ref-mask", default=None, metavar="PATH", help="reference object mask (default: alpha or non-white)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_quiet(p)
     p.epilog = (
         "KEY=VALUE arguments after the positional ones are configuration overrides, e.g. "
         "backbone=oracle backbone.mesh=duck n_views=16 score.n_samples=4 search=cma_sgd"
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``gen2sm`` command."""
-    from gen2sm import __version__
-
-    parser = argparse.ArgumentParser(
-        prog="gen2sm",
-        description="Single-view object pose estimation by two-side generating and matching (Gen2SM).",
-        epilog="Run 'gen2sm COMMAND --help' for the options of a command.",
-    )
-    parser.add_argument("--version", action="version", version=f"gen2sm {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-
+def _estimate_parser(sub: Any) -> None:
+    """``gen2sm estimate REF QUERY``."""
     est = sub.add_parser(
         "estimate",
         usage="gen2sm estimate [options] REF QUERY [KEY=VALUE ...]",
@@ -63,10 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("query", metavar="QUERY", help="query image")
     est.add_argument("--query-elevation", type=float, default=None, metavar="DEG", help="initial query elevation, if known")
     est.add_argument("--query-mask", default=None, metavar="PATH", help="query object mask")
-    est.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_json(est)
     est.add_argument("--trace", action="store_true", help="with --json: include every evaluated candidate")
     _add_common(est)
 
+
+def _prepare_parser(sub: Any) -> None:
+    """``gen2sm prepare REF OUT_DIR``."""
     prep = sub.add_parser(
         "prepare",
         usage="gen2sm prepare [options] REF OUT_DIR [KEY=VALUE ...]",
@@ -77,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     prep.add_argument("out_dir", metavar="OUT_DIR", help="folder to write (state.safetensors, state.json, a contact sheet)")
     _add_common(prep)
 
+
+def _convert_parser(sub: Any) -> None:
+    """``gen2sm convert CKPT OUT_DIR``."""
     conv = sub.add_parser(
         "convert",
         help="convert an original Zero123 checkpoint (.ckpt) to a diffusers-format folder",
@@ -91,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--layout", default="cc_projection", choices=["cc_projection", "clip_camera_projection"])
     conv.add_argument("--dtype", default="float32", choices=["float32", "float16", "bfloat16"])
 
+
+def _train_parser(sub: Any) -> None:
+    """``gen2sm train CONFIG``."""
     train = sub.add_parser(
         "train",
         usage="gen2sm train CONFIG [KEY=VALUE ...]",
@@ -98,8 +125,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train the small Zero123-style model with a curriculum on rendered procedural objects "
         "(see gen2sm.training.train). Running the same command again resumes from the last checkpoint.",
     )
-    train.add_argument("config", metavar="CONFIG", help="training YAML, e.g. configs/train/zero123_tiny.yaml")
+    train.add_argument("config", metavar="CONFIG", help="training YAML, e.g. configs/train/shipped_warp.yaml")
 
+
+def _train_depth_parser(sub: Any) -> None:
+    """``gen2sm train-depth OUT_DIR``."""
     tdepth = sub.add_parser(
         "train-depth",
         help="train the small depth network of a depth-reprojection pathway (minutes on a CPU)",
@@ -114,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     tdepth.add_argument("--held-out", type=int, default=20, help="held-out objects procedural:100000+ for the error (default 20)")
     tdepth.add_argument("--seed", type=int, default=0)
 
+
+def _diagnose_parser(sub: Any) -> None:
+    """``gen2sm diagnose [MODEL]``."""
     diag = sub.add_parser(
         "diagnose",
         help="measure whether a model sees the camera (the pose-sensitivity gap)",
@@ -132,8 +165,11 @@ def build_parser() -> argparse.ArgumentParser:
                       "the 'sphere' proxy warp, a 'plane' splat, the true-depth 'splat'; 'model' is the model itself")
     diag.add_argument("--depth-net", metavar="FOLDER", default=None,
                       help="a depth-network folder (gen2sm train-depth) for the splat_pred and camera_splat predictors (default: the model's own depth/ sub-folder when it has one)")
-    diag.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_json(diag)
 
+
+def _elevation_parser(sub: Any) -> None:
+    """``gen2sm elevation IMAGE``."""
     elev = sub.add_parser(
         "elevation",
         usage="gen2sm elevation [options] IMAGE [KEY=VALUE ...]",
@@ -144,10 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     elev.add_argument("image", metavar="IMAGE", help="the image")
     elev.add_argument("--mask", default=None, metavar="PATH", help="object mask (default: alpha or non-white)")
-    elev.add_argument("--json", action="store_true", help='print {"elevation": degrees, ...} as JSON')
-    elev.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
-    elev.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_json(elev, help='print {"elevation": degrees, ...} as JSON')
+    _add_config(elev)
+    _add_quiet(elev)
 
+
+def _demo_parser(sub: Any) -> None:
+    """``gen2sm demo``."""
     demo = sub.add_parser(
         "demo",
         help="run the whole pipeline with the shipped model on the shipped example pair",
@@ -155,10 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
         "small model on the CPU, print the estimate and its error, and write a figure.",
     )
     demo.add_argument("--out", default="gen2sm_demo", metavar="DIR", help="folder for the figure and the result (default gen2sm_demo)")
-    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_quiet(demo)
     demo.add_argument("--unknown-elevations", action="store_true",
                       help="nobody knows an elevation: estimate both with elevation=one2345 (default: the true ones)")
 
+
+def _pairs_parser(sub: Any) -> None:
+    """``gen2sm pairs DATASET``."""
     pairs = sub.add_parser(
         "pairs",
         help="sample evaluation pairs of a dataset as E2VG does (GSO, NAVI, or gen2sm's folder format)",
@@ -167,12 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
         "object from the dataset's reference view, seeded as E2VG samples them.",
     )
     pairs.add_argument("dataset", help="the dataset root (or one object folder)")
-    pairs.add_argument("--kind", default="auto", choices=("auto", "gso", "navi", "folder"), help="layout (default: detected)")
-    pairs.add_argument("--max-pairs", type=int, default=20, help="pairs per object (default 20, as E2VG)")
-    pairs.add_argument("--seed", type=int, default=0, help="the shuffle's seed (default 0, as E2VG)")
-    pairs.add_argument("--no-self", action="store_true", help="drop a self-pair (reference = query) that E2VG's sampling keeps")
+    _add_pair_sampling(pairs, seed_help="the shuffle's seed (default 0, as E2VG)",
+                       no_self_help="drop a self-pair (reference = query) that E2VG's sampling keeps")
     pairs.add_argument("--out", default=None, metavar="FILE", help="write the JSON lines here (default: standard output)")
 
+
+def _eval_parser(sub: Any) -> None:
+    """``gen2sm eval DATASET --out RESULTS.jsonl``."""
     ev = sub.add_parser(
         "eval",
         usage="gen2sm eval [options] DATASET --out RESULTS.jsonl [KEY=VALUE ...]",
@@ -184,11 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("dataset", help="dataset root, one object folder, or a pairs file (.jsonl) from 'gen2sm pairs'")
     ev.add_argument("--out", required=True, metavar="FILE", help="results file (.jsonl), created or completed")
-    ev.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
-    ev.add_argument("--kind", default="auto", choices=("auto", "gso", "navi", "folder"), help="layout (default: detected)")
-    ev.add_argument("--max-pairs", type=int, default=20, help="pairs per object (default 20, as E2VG)")
-    ev.add_argument("--seed", type=int, default=0, help="the pair shuffle's seed (default 0, as E2VG)")
-    ev.add_argument("--no-self", action="store_true", help="drop a self-pair (reference = query)")
+    _add_config(ev)
+    _add_pair_sampling(ev, seed_help="the pair shuffle's seed (default 0, as E2VG)",
+                       no_self_help="drop a self-pair (reference = query)")
     ev.add_argument("--unknown-elevations", action="store_true",
                     help="give the views no elevation even where the dataset knows it (use with elevation=one2345)")
     ev.add_argument("--limit", type=int, default=None, help="only the first N pairs")
@@ -197,8 +238,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--devices", default="1", help="processes/devices per node (default 1)")
     ev.add_argument("--num-nodes", type=int, default=1, help="nodes (default 1)")
     ev.add_argument("--strategy", default="auto", help="Lightning Fabric strategy (default auto: DDP when several)")
-    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_quiet(ev, help="no progress bar")
 
+
+def _report_parser(sub: Any) -> None:
+    """``gen2sm report RESULTS ...``."""
     report = sub.add_parser(
         "report",
         help="the paper's Tables 1-2 and plots from evaluation results (JSON lines)",
@@ -209,10 +253,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     report.add_argument("results", nargs="+", help="results files (.jsonl)")
     report.add_argument("--out", default="gen2sm_report", metavar="DIR", help="output folder (default gen2sm_report)")
+
+
+#: the functions that add each sub-command's parser, in the order ``gen2sm --help`` lists the commands
+_SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (
+    _estimate_parser, _prepare_parser, _convert_parser, _train_parser, _train_depth_parser, _diagnose_parser,
+    _elevation_parser, _demo_parser, _pairs_parser, _eval_parser, _report_parser,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``gen2sm`` command: the top-level options and one sub-parser per command."""
+    from gen2sm import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="gen2sm",
+        description="Single-view object pose estimation by two-side generating and matching (Gen2SM).",
+        epilog="Run 'gen2sm COMMAND --help' for the options of a command.",
+    )
+    parser.add_argument("--version", action="version", version=f"gen2sm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in _SUBCOMMANDS:
+        add(sub)
     return parser
 
 
 def _elevation(args: argparse.Namespace) -> int:
+    """``gen2sm elevation``: the elevation of one image, with ``elevation=one2345`` unless an override names another."""
     from gen2sm.images import load_view
 
     if not any(o.split("=", 1)[0].lstrip("+~") == "elevation" for o in args.overrides):
@@ -251,6 +318,7 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    """``gen2sm demo``: :func:`gen2sm.demo.run_demo`."""
     from gen2sm.demo import run_demo
 
     run_demo(args.out, progress=not args.quiet, unknown_elevations=args.unknown_elevations)
@@ -284,7 +352,7 @@ def _pairs(args: argparse.Namespace) -> int:
 
 def _diagnose(args: argparse.Namespace) -> int:
     from gen2sm.backbones.auto import load_backbone
-    from gen2sm.backbones.zero123_tiny import shipped_path
+    from gen2sm.backbones.shipped import shipped_path
     from gen2sm.eval.diagnose import diagnose_objects
 
     if args.objects < 1 or args.views < 2:
@@ -305,7 +373,8 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -> int:
     """``gen2sm diagnose --predictor ...``: the model and the non-learned predictors on the same pairs."""
-    from gen2sm.eval.ceilings import ceilings, model_sensitivity, pairs_of, render_prepared
+    from gen2sm.data.view_bank import render_prepared
+    from gen2sm.eval.ceilings import ceilings, model_sensitivity, pairs_of
 
     size = backbone.capabilities.image_size
     views = render_prepared(objs, args.views, seed=args.seed, size=size, progress=True)
@@ -336,6 +405,7 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
 
 
 def _train_depth(args: argparse.Namespace) -> int:
+    """``gen2sm train-depth``: train a depth network on procedural objects and report its held-out error."""
     import torch
 
     from gen2sm.training.depth import depth_data, depth_error, train_depth
@@ -357,6 +427,7 @@ def _train_depth(args: argparse.Namespace) -> int:
 
 
 def _estimator(args: argparse.Namespace):
+    """The :class:`gen2sm.Gen2SM` of ``--config`` and the overrides (no progress bars with ``--quiet``)."""
     from gen2sm.estimator import Gen2SM
 
     overrides = list(args.overrides)
@@ -366,6 +437,7 @@ def _estimator(args: argparse.Namespace):
 
 
 def _reference(est, args: argparse.Namespace):
+    """The reference state: a folder written by ``gen2sm prepare`` loaded, or the reference image prepared."""
     from gen2sm.images import load_view
     from gen2sm.scores.state import ReferenceState
 
@@ -378,6 +450,7 @@ def _reference(est, args: argparse.Namespace):
 
 
 def _run(argv: Sequence[str] | None) -> int:
+    """Parse ``argv`` and run its command; returns the exit status (errors in the input raise ``ValueError``)."""
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if args.command is None:

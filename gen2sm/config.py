@@ -1,23 +1,29 @@
 """Compose a configuration (a name or a file, plus overrides) with Hydra and build objects from it.
 
-The configs ship **inside the package** (``gen2sm/configs``) rather than at the repository root as
-the architecture sketch had it, so that a plain ``pip install`` (not only an editable one) carries
-them. Layout::
+The configs ship **inside the package** (``gen2sm/configs``), so that a plain ``pip install`` (not
+only an editable one) carries them. Layout (:func:`available` lists a group's options)::
 
     gen2sm.yaml          primary config: group choices + shared knobs (n_views, n_samples, ...)
-    backbone/*.yaml      shipped, oracle, zero123_xl, ...   (``backbone=NAME``)
-    score/*.yaml         two_side, two_side_paper, one_side
-    search/*.yaml        grid_sgd, grid_paper_sgd, cma_sgd, grid
+    backbone/*.yaml      zero123_105000 (default), zero123_xl, shipped, tiny_random, oracle, ...
+    score/*.yaml         two_side (default), two_side_paper, one_side, generate_match
+    search/*.yaml        grid_trust (default), grid_sgd, grid_cma_trust, grid, ...
+    search/stage/*.yaml  stages that several searches include (sgd.yaml)
+    elevation/*.yaml     given (default), one2345
+    roll/*.yaml          none (default), grid
     preset/*.yaml        paper, light, demo       (``Gen2SM.from_config(NAME)``)
+
+**One default per setting.** ``compose(None)`` is the primary config with no preset: the groups'
+default options and ``gen2sm.yaml``'s knobs, which equal the constructors' defaults (a class built
+with its defaults is the class its home option builds); a preset overrides some of them. A score
+may choose the search it needs (its config overrides ``/search`` after the preset: ``one_side``,
+``generate_match``); a score without pose gradients composed with a search that has a gradient
+stage is refused here, at compose time, with the searches that work named
+(:attr:`gen2sm.scores.base.Score.differentiable`, :attr:`gen2sm.search.base.SearchStrategy.uses_gradient`).
 
 Resolvers: ``${gen2sm.model_timestep_range:FOLDER}`` is the score timestep range a model folder
 declares in its ``gen2sm.json`` (``"score_timestep_range"``, written by training from the diagnosed
 rank-1; ``FOLDER`` null: the shipped model), or the official ``[0.4, 0.43]`` if it declares none —
 how the ``demo`` preset reads the shipped model's range instead of hard-coding it.
-
-A group option kept under an old name is a config whose defaults list names the new one and which
-sets ``_deprecated_: "<message>"``: composing it warns with the message (``DeprecationWarning``) and
-removes the marker, so the old name builds the same objects for one release.
 
 ``compose("light", ["backbone=oracle", "backbone.mesh=duck", "n_views=16"])`` composes the primary
 config with ``preset=light`` and the overrides. ``name_or_path`` may also be a YAML file of the
@@ -25,9 +31,9 @@ user's: it is composed as the primary config, with gen2sm's groups on the search
 say ``defaults: [backbone: oracle, score: two_side, search: grid_sgd, preset: paper, _self_]``
 and override anything; a user's own groups can be added with ``extra_search_path``.
 
-Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the three nodes
-``backbone``, ``score`` and ``search`` are instantiated, and each result must implement its
-interface. A plugin is any importable class named by ``_target_``
+Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the nodes
+``backbone``, ``score``, ``search``, ``elevation`` and ``roll`` are instantiated, by
+:meth:`gen2sm.Gen2SM.from_config`, and each result must implement its interface. A plugin is any importable class named by ``_target_``
 (e.g. ``score._target_=my_pkg.MyScore``).
 """
 
@@ -40,12 +46,10 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "model_timestep_range", "DEPRECATED_KEY"]
+__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "model_timestep_range", "gradient_stages"]
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PRIMARY = "gen2sm"
-#: the key by which a config marks itself as a deprecated alias (see the module docstring)
-DEPRECATED_KEY = "_deprecated_"
 
 
 def model_timestep_range(folder: str | os.PathLike | None = None) -> list[float]:
@@ -59,7 +63,7 @@ def model_timestep_range(folder: str | os.PathLike | None = None) -> list[float]
         official ``[0.4, 0.43]`` when the folder declares none (or is not a local folder).
     """
     from gen2sm.backbones.zero123_io import read_provenance
-    from gen2sm.backbones.zero123_tiny import shipped_path
+    from gen2sm.backbones.shipped import shipped_path
     from gen2sm.diffusion import OFFICIAL_TIMESTEP_RANGE
 
     path = shipped_path() if folder in (None, "", "null", "None") else Path(os.path.expanduser(str(folder)))
@@ -77,31 +81,78 @@ def available(group: str) -> list[str]:
     return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
 
 
-def _hydra_compose(config_dir: Path, config_name: str, overrides: list[str]) -> DictConfig:
+def _hydra_compose(config_dir: Path, config_name: str, overrides: list[str]) -> tuple[DictConfig, dict[str, Any]]:
+    """The composed config (without Hydra's own node) and the option chosen in each group."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import open_dict
 
     gh = GlobalHydra.instance()
     previous = gh.hydra  # a Hydra app of the caller's, if any: restored afterwards
     gh.clear()
     try:
         with initialize_config_dir(config_dir=str(config_dir), version_base=None):
-            return hydra_compose(config_name=config_name, overrides=overrides)
+            cfg = hydra_compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
     finally:
         gh.clear()
         gh.hydra = previous
+    choices = {k: v for k, v in OmegaConf.to_container(cfg.hydra.runtime.choices).items() if not k.startswith("hydra/")}
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg, choices
+
+
+def _target_class(node: Any) -> Any:
+    """The class (or function) a config node's ``_target_`` names, or ``None`` if it names none or cannot be imported."""
+    if not isinstance(node, DictConfig) or not isinstance(node.get("_target_"), str):
+        return None
+    from hydra.utils import get_object
+
+    try:
+        return get_object(node["_target_"])
+    except Exception:  # reported with its cause when the node is instantiated
+        return None
+
+
+def gradient_stages(search: Any) -> list[str]:
+    """The keys of the strategies of a ``search`` config node whose class calls ``value_and_grad``
+    (:attr:`gen2sm.search.base.SearchStrategy.uses_gradient`), e.g. ``["trust"]`` for ``grid_trust``."""
+    found = []
+    if getattr(_target_class(search), "uses_gradient", False) is True:
+        found.append("search")
+    strategies = search.get("strategies") if isinstance(search, DictConfig) else None
+    if isinstance(strategies, DictConfig):
+        found += [str(k) for k, v in strategies.items() if getattr(_target_class(v), "uses_gradient", False) is True]
+    return found
+
+
+def _check_score_search(cfg: DictConfig, choices: dict[str, Any]) -> None:
+    """Refuse a score without pose gradients composed with a search that needs them, naming searches that work."""
+    score = _target_class(cfg.get("score"))
+    stages = gradient_stages(cfg.get("search"))
+    if score is None or getattr(score, "differentiable", True) is not False or not stages:
+        return
+    usable = [name for name in available("search") if not gradient_stages(compose(None, [f"search={name}"]).search)]
+    score_name = f"the score {cfg.score._target_}" + (f" (score={choices['score']})" if choices.get("score") else "")
+    search_name = f"search={choices['search']}" if choices.get("search") else "the configured search"
+    raise ValueError(
+        f"{score_name} has no gradient in the pose, but {search_name} refines with gradients (its stage(s) "
+        f"{', '.join(stages)}); use a search without a gradient stage: {', '.join('search=' + n for n in usable)}"
+    )
 
 
 def compose(
-    name_or_path: str | os.PathLike = "paper",
+    name_or_path: str | os.PathLike | None = "paper",
     overrides: Sequence[str] = (),
     extra_search_path: Sequence[str | os.PathLike] = (),
 ) -> DictConfig:
     """Compose a configuration.
 
     Args:
-        name_or_path: a preset name (``"paper"``, ``"light"``) or the path of a YAML file.
+        name_or_path: a preset name (``"paper"``, ``"light"``), the path of a YAML file, or ``None``
+            for no preset: the groups' default options and ``gen2sm.yaml``'s knobs, which are the
+            constructors' defaults (a preset overrides some of them).
         overrides: Hydra overrides, e.g. ``["backbone=oracle", "score.n_samples=4"]``.
         extra_search_path: more folders holding config groups (a user's own ``backbone/`` etc.).
 
@@ -109,7 +160,9 @@ def compose(
         The composed config (interpolations unresolved; :func:`instantiate_node` resolves them).
 
     Raises:
-        ValueError: unknown name, unknown group option, unknown override key, malformed override.
+        ValueError: unknown name, unknown group option, unknown override key, malformed override,
+            or a score without pose gradients with a search that needs them (the message names the
+            searches that work).
     """
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
@@ -119,8 +172,12 @@ def compose(
         if "=" not in o:
             raise ValueError(f"override {o!r} is not of the form KEY=VALUE (e.g. score.n_samples=4)")
     search = [CONFIG_DIR, *(Path(p).resolve() for p in extra_search_path)]
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.is_file():
+    path = None if name_or_path is None else Path(name_or_path)
+    if path is None:
+        config_dir, config_name = CONFIG_DIR, PRIMARY
+        overrides = ["~preset", *overrides]
+        search = search[1:]
+    elif path.suffix in (".yaml", ".yml") or path.is_file():
         if not path.is_file():
             raise ValueError(f"config file '{path}' does not exist")
         config_dir, config_name = path.resolve().parent, path.stem
@@ -136,25 +193,11 @@ def compose(
     if search:
         overrides = ["hydra.searchpath=[" + ",".join(f"file://{p}" for p in search) + "]", *overrides]
     try:
-        cfg = _hydra_compose(config_dir, config_name, overrides)
+        cfg, choices = _hydra_compose(config_dir, config_name, overrides)
     except (HydraException, OmegaConfBaseException) as exc:
         raise ValueError(_explain(exc)) from exc
-    _pop_deprecations(cfg)
+    _check_score_search(cfg, choices)
     return cfg
-
-
-def _pop_deprecations(cfg: DictConfig) -> None:
-    """Warn about and remove the ``_deprecated_`` markers of alias configs (top level and one level down)."""
-    import warnings
-
-    from omegaconf import open_dict
-
-    nodes = [cfg, *(v for v in cfg.values() if isinstance(v, DictConfig))]
-    for node in nodes:
-        if DEPRECATED_KEY in node:
-            warnings.warn(str(node[DEPRECATED_KEY]), DeprecationWarning, stacklevel=3)
-            with open_dict(node):
-                del node[DEPRECATED_KEY]
 
 
 def _explain(exc: Exception) -> str:

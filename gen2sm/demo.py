@@ -1,8 +1,8 @@
 r"""``gen2sm demo``: the whole pipeline with the shipped small model on a shipped example pair.
 
 The example pair (``gen2sm/assets/demo/reference.png`` and ``query.png``) are 128-px renders of a
-**held-out object** (never trained on) from two viewpoints 84° apart (:data:`DEMO_PAIR`, fixed by a
-seeded rule before the shipped model was trained; :func:`held_out_demo_pair`). The PNGs carry their
+**held-out object** (never trained on) from two viewpoints 84° apart (:data:`DEMO_PAIR`, picked by a
+seeded rule that looks at no model's result; :func:`held_out_demo_pair`). The PNGs carry their
 true camera poses (``gen2sm.data.synthetic.save_render``), so the demo knows the answer. It runs the
 ``demo`` preset (the shipped model, ``backbone=shipped``, two-side score with 8 intermediate views,
 the official grid) on the CPU — the search starts at the query's elevation from its metadata, as the
@@ -25,11 +25,10 @@ import torch
 
 __all__ = ["run_demo", "trivial_baselines", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
 
-#: the demo pair, **fixed before the model that runs it was trained** by the rule of
-#: :func:`held_out_demo_pair` (seed 0): a held-out object (``procedural:300000+``, never rendered by
+#: the demo pair, **pre-registered**: the rule of :func:`held_out_demo_pair` (seed 0) picks it without
+#: looking at any model's result: a held-out object (``procedural:300000+``, never rendered by
 #: training, its diagnosis or the benchmark tracks) and a viewpoint change in [60°, 90°]. It is never
-#: swapped for a pair that happens to work. (Until the depth-splat model shipped, the demo showed a
-#: training object 12° apart: ``procedural:1`` at (16.0, 17.6) → (10.1, 7.3).)
+#: swapped for a pair that happens to work.
 HELD_OUT_DEMO_PAIR: dict[str, Any] = {
     "object": "procedural:300001",
     "reference": (39.475606623645966, 0.9858600612533142, 1.8),
@@ -103,12 +102,10 @@ def trivial_baselines(
     (:func:`gen2sm.geometry.camera_rotation`).
     """
     from gen2sm import geometry
+    from gen2sm.eval.metrics import random_azimuth_errors
 
     still = geometry.relative_rotation(reference_elevation, reference_elevation, 0.0, reference_rect, query_rect, upright=upright)
-    az = torch.arange(n_azimuths, dtype=torch.float64) * (360.0 / n_azimuths)
-    R = geometry.relative_rotation(torch.full_like(az, reference_elevation), torch.full_like(az, query_elevation), az,
-                                   reference_rect, query_rect, upright=upright)
-    err = geometry.rotation_error(R, truth.expand(n_azimuths, 3, 3))
+    err = random_azimuth_errors(reference_elevation, query_elevation, truth, n_azimuths, reference_rect, query_rect, upright)
     return {
         "no_change": float(geometry.rotation_error(still, truth)),
         "random_azimuth": {"median": float(err.median()), "acc15": float((err < 15.0).double().mean()),

@@ -1,14 +1,14 @@
 r"""Noise schedules, noising, prediction-type conversions and the Zero123 DDIM settings.
 
 The one home of the diffusion arithmetic: every backbone, score and the trainer call these
-functions instead of writing the formulas again (``backbones.md`` §1.1, §1.5).
+functions instead of writing the formulas again.
 
 * Schedule: LDM "linear", i.e. diffusers ``scaled_linear``:
   :math:`\beta_t = (\mathrm{linspace}(\sqrt{0.00085}, \sqrt{0.012}, 1000)_t)^2`,
   :math:`\bar\alpha_t = \prod_{s \le t}(1 - \beta_s)`; :math:`\bar\alpha_{400} = 0.4245`.
 * Forward process: :math:`x_t = \sqrt{\bar\alpha_t}\,x_0 + \sqrt{1 - \bar\alpha_t}\,\epsilon`.
 * Score timesteps: fixed and stratified in ``[0.4, 0.43)`` exactly as the official code computes
-  them (``official-code.md`` §2.6): M=1 → {400}, M=2 → {400, 415}, M=4 → {400, 407, 415, 422}.
+  them: M=1 → {400}, M=2 → {400, 415}, M=4 → {400, 407, 415, 422}.
 * Sampling: DDIM with the settings :data:`ZERO123_DDIM_CONFIG` ("leading" timesteps with
   ``steps_offset=1``: 50 steps → 981, 961, …, 1, :func:`ddim_timesteps`); :func:`ddim_scheduler`
   builds a fresh diffusers scheduler from such a config (also the zero-terminal-SNR v-prediction
@@ -71,7 +71,7 @@ ZERO123_DDIM_CONFIG: dict[str, Any] = {
 ZERO123_SCHEDULE_KEYS = ("beta_start", "beta_end", "beta_schedule", "num_train_timesteps", "prediction_type")
 #: prediction types gen2sm converts to ε
 PREDICTION_TYPES = ("epsilon", "v_prediction")
-#: the official score timesteps' range, fractions of the schedule (``official-code.md`` §2.6)
+#: the official score timesteps' range, fractions of the schedule
 OFFICIAL_TIMESTEP_RANGE = (0.4, 0.43)
 
 

@@ -22,6 +22,7 @@ initialises the query from One-2-3-45 too; the official code takes it from an E2
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import os
 import time
 from collections.abc import Iterable, Sequence
@@ -122,8 +123,9 @@ class Gen2SM:
         elevation: the estimator of unknown elevations (default :class:`gen2sm.elevation.GivenElevation`:
             none are estimated; module docstring).
         upright: how the estimated viewpoints' roll is read into the rotation
-            (:func:`gen2sm.geometry.camera_rotation`): ``"looked_at"`` (official: the looked-at camera
-            has no roll) or ``"image"`` (the original images are upright: exact for renders).
+            (:func:`gen2sm.geometry.camera_rotation`): ``"image"`` (the default: the original images
+            are upright, exact for renders) or ``"looked_at"`` (the official reading, the paper
+            preset's: the looked-at camera has no roll).
         roll: search the query's in-plane roll too (:class:`gen2sm.search.RollSearch`), or ``None``.
     """
 
@@ -136,7 +138,7 @@ class Gen2SM:
         progress: bool = True,
         config: Any = None,
         elevation: ElevationEstimator | None = None,
-        upright: str = "looked_at",
+        upright: str = "image",
         roll: RollSearch | None = None,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
@@ -145,6 +147,11 @@ class Gen2SM:
             raise ValueError(f"score must be a Score, got {type(score).__name__}")
         if not isinstance(search, SearchStrategy):
             raise ValueError(f"search must be a SearchStrategy, got {type(search).__name__}")
+        if not score.differentiable and search.uses_gradient:
+            raise ValueError(
+                f"{type(score).__name__} has no gradient in the pose, but the search {type(search).__name__} uses gradients; "
+                "use one without a gradient stage (e.g. Chain([GridSearch()]), search=grid)"
+            )
         elevation = GivenElevation() if elevation is None else elevation
         if not isinstance(elevation, ElevationEstimator):
             raise ValueError(f"elevation must be an ElevationEstimator, got {type(elevation).__name__}")
@@ -184,9 +191,10 @@ class Gen2SM:
         search = instantiate_node(cfg, "search", SearchStrategy)
         elevation = instantiate_node(cfg, "elevation", ElevationEstimator) if cfg.get("elevation") is not None else None
         roll = instantiate_node(cfg, "roll", RollSearch) if cfg.get("roll") else None
-        lo, hi = cfg.get("bounds", {}).get("elevation", (-90.0, 90.0))
-        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", True)), cfg, elevation,
-                   upright=str(cfg.get("upright", "looked_at")), roll=roll)
+        default = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items()}  # a config may omit a knob
+        lo, hi = cfg.get("bounds", {}).get("elevation", default["bounds"].elevation)
+        return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", default["progress"])), cfg,
+                   elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll)
 
     # -- elevation ---------------------------------------------------------------------------------
     def estimate_elevation(self, view: View | Any) -> ElevationEstimate:

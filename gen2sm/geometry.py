@@ -25,14 +25,14 @@ row 2     forward  :math:`(-\cos\theta\cos\phi,\ -\cos\theta\sin\phi,\ -\sin\the
 ========  ==========================================================
 
 and :math:`t = (0, 0, r)`. Increasing the azimuth moves the camera along its own +x (to the right).
-This is the official Gen2SM/E2VG ``xyz2pose`` convention (``official-code.md`` §1.3).
+This is the official Gen2SM/E2VG ``xyz2pose`` convention.
 
 **Reference frame.** The reference camera has azimuth 0 by definition; every other azimuth
 (intermediate views, query) is relative to it. Elevations are absolute.
 
 **Relative rotation.** :func:`relative_rotation` returns :math:`R_{rel} = R_q R_r^\top`, which maps
 reference-camera coordinates to query-camera coordinates (both OpenCV), with the look-at warps of
-both images undone (§1.4):
+both images undone:
 
 .. math:: R_{rel} = R_{rect,q}^\top\, R(\theta_q, \phi_q)\, R(\theta_r, 0)^\top\, R_{rect,r}.
 
@@ -237,7 +237,7 @@ def rotation_z(angle: Any) -> torch.Tensor:
 def fibonacci_viewpoints(n: int, band: Sequence[float] = (0.0, 90.0)) -> tuple[torch.Tensor, torch.Tensor]:
     r"""The ``n`` intermediate viewpoints on the upper hemisphere, as the official code builds them, or on a band.
 
-    A Fibonacci sphere of ``2n`` points, keeping its upper half (§3.3): for :math:`k = n \ldots 2n-1`,
+    A Fibonacci sphere of ``2n`` points, keeping its upper half: for :math:`k = n \ldots 2n-1`,
     :math:`z = k/n - 1`, elevation :math:`\theta = \mathrm{asin}(z)` (absolute, from 0° up to
     :math:`\mathrm{asin}(1 - 1/n)`), azimuth :math:`\phi = 360° \cdot (k\,\varphi \bmod 1)` with
     :math:`\varphi = (\sqrt5-1)/2`, relative to the reference. View ``i`` is ``k = n + i``.
@@ -278,7 +278,7 @@ def fibonacci_viewpoints(n: int, band: Sequence[float] = (0.0, 90.0)) -> tuple[t
 
 
 def look_at_rotation(bbox: Sequence[float] | np.ndarray, K: Any, exact: bool = False) -> torch.Tensor:
-    r"""Rotation that turns a camera so that it looks at the centre of a bounding box (§4).
+    r"""Rotation that turns a camera so that it looks at the centre of a bounding box (the look-at warp's).
 
     With :math:`c` the bbox centre, :math:`f = (f_x + f_y)/2` and :math:`(u, v) = (c - (c_x, c_y))/f`,
     the official rotation is :math:`R_{rect} = R_x(\mathrm{atan}\,v)\,R_y(-\mathrm{atan}\,u)`: it maps
@@ -406,7 +406,7 @@ def relative_rotation(
 
     :math:`R_{rel} = R_q R_r^\top` with each camera's :func:`camera_rotation` (the reference at
     azimuth 0). With the default ``upright="looked_at"`` this is the official
-    :math:`R_{rel} = R_{rect,q}^\top\,R(\theta_q, \phi_q)\,R(\theta_r, 0)^\top\,R_{rect,r}` (§1.4): the
+    :math:`R_{rel} = R_{rect,q}^\top\,R(\theta_q, \phi_q)\,R(\theta_r, 0)^\top\,R_{rect,r}`: the
     estimated viewpoints describe the warped (looked-at) cameras, whose rotations are then mapped back
     to the original ones with the transposed look-at rotations. ``upright="image"`` reads the warped
     cameras' roll from the originals being upright (exact for renders; :func:`camera_rotation`).

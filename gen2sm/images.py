@@ -1,7 +1,7 @@
 """Load an image into a :class:`View`: mask, white background, look-at warp, model-size crops.
 
 :func:`load_view` turns a file, an array, a PIL image or a synthetic render into the two square
-images the method uses (``official-code.md`` §2.5, §4, §8.3):
+images the method uses, prepared as the official Gen2SM code prepares them:
 
 1. the object mask (given, from an alpha channel, or "not white"), thresholded like the official
    loader (``> 125`` for 8-bit masks); the image is composited on white outside it;
@@ -10,9 +10,9 @@ images the method uses (``official-code.md`` §2.5, §4, §8.3):
    the bbox centre (:func:`gen2sm.geometry.look_at_rotation`) into a square of side
    ``int(max(w, h) * (1 + 2 * margin))`` with a white border;
 4. ``View.image`` — the *score input*: the warp resized to ``size`` (LANCZOS); the object fills
-   about 1/1.1 of the frame (§2.5b);
+   about 1/1.1 of the frame;
 5. ``View.generation_image`` — the *generation input* of the official code: the warp shrunk (never
-   enlarged) to fit ``220/256 * size`` and pasted in the centre of a white ``size`` square (§2.5a).
+   enlarged) to fit ``220/256 * size`` and pasted in the centre of a white ``size`` square.
 
 The two scales differ (about 91 % and 78 % of the frame) exactly as in the official code; the
 two-side score uses the generation input for the reference by default (configurable).
@@ -37,10 +37,50 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_finite
 
-__all__ = ["View", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image", "generation_thumbnail", "META_KEY"]
+__all__ = [
+    "View", "LookAt", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image",
+    "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta",
+]
 
-#: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose).
+#: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose);
+#: :func:`gen2sm.data.synthetic.save_render` writes it, :func:`read_render_meta` and :func:`read_image` read it.
 META_KEY = "gen2sm"
+
+
+def decode_meta(text: Mapping[str, str], where: str = "the image") -> dict | None:
+    """The decoded :data:`META_KEY` chunk among a PNG's text chunks, or ``None`` if there is none.
+
+    Raises:
+        ValueError: the chunk is not valid JSON (``where`` names the file in the message).
+    """
+    if META_KEY not in text:
+        return None
+    try:
+        return json.loads(text[META_KEY])
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"'{where}' has a corrupt '{META_KEY}' metadata chunk (not valid JSON: {exc})") from exc
+
+
+def read_render_meta(path: str | os.PathLike) -> dict | None:
+    """The metadata :func:`gen2sm.data.synthetic.save_render` wrote into a PNG, without decoding its pixels.
+
+    Returns:
+        The decoded JSON of the ``"gen2sm"`` text chunk (see :attr:`gen2sm.data.synthetic.Render.meta`),
+        or ``None`` if the image has no such chunk.
+
+    Raises:
+        ValueError: the file is missing or not a readable image, or the chunk is not valid JSON.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"image file '{path}' does not exist or is not a file")
+    try:
+        with Image.open(path) as image:
+            image.load()
+            text = dict(getattr(image, "text", {}) or {})
+    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+        raise ValueError(f"cannot read '{path}' as an image ({exc})") from exc
+    return decode_meta(text, str(path))
 
 #: Official generation input: longest side 220 px on a 256 px canvas (``thumbnail([220, 220])``).
 _GENERATION_FRACTION = 220.0 / 256.0
@@ -51,8 +91,8 @@ class View:
     """One image of the object, prepared for the method.
 
     Attributes:
-        image: score input, ``(3, size, size)`` float32 in [0, 1], object on white (§2.5b).
-        generation_image: generation input, ``(3, size, size)`` float32 in [0, 1] (§2.5a).
+        image: score input, ``(3, size, size)`` float32 in [0, 1], object on white (module docstring).
+        generation_image: generation input, ``(3, size, size)`` float32 in [0, 1] (module docstring).
         mask: ``(size, size)`` bool, the warped object mask at ``image`` resolution.
         K: ``(3, 3)`` float64 intrinsics of the *original* image (of the rolled canvas when ``roll`` is not 0).
         rect: ``(3, 3)`` float64 look-at rotation, ``x_warp = rect @ R_z(roll) @ x_orig``
@@ -175,11 +215,7 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
                 pil = ImageOps.exif_transpose(img)
         except (UnidentifiedImageError, OSError, SyntaxError) as exc:
             raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
-        if META_KEY in text:
-            try:
-                meta = json.loads(text[META_KEY])
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"'{path}' has a corrupt '{META_KEY}' metadata chunk") from exc
+        meta = decode_meta(text, str(path)) or {}
         source = pil
     if isinstance(source, Image.Image):
         img = source
@@ -227,6 +263,14 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
 
 
 def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
+    """``(H, W)`` bool object mask from a file, PIL image, tensor or array (:func:`load_view`'s ``mask``;
+    the first channel of an ``(H, W, C)`` one).
+
+    Bool is used as it is, float thresholded at 0.5, 0/1 integers at 0, other integers (8-bit) at 125.
+
+    Raises:
+        ValueError: an unreadable file, not 2-D, another size than the image's ``shape``, or NaN/inf.
+    """
     if isinstance(mask, (str, os.PathLike)):
         path = Path(mask)
         if not path.is_file():
@@ -280,6 +324,7 @@ def generation_thumbnail(warp: np.ndarray, size: int) -> np.ndarray:
 
 
 def _default_K(width: int, height: int) -> np.ndarray:
+    """``(3, 3)`` intrinsics assumed for an image without any: ``f = sqrt(w² + h²)``, principal point at the centre."""
     f = float(np.hypot(width, height))
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
@@ -287,7 +332,7 @@ def _default_K(width: int, height: int) -> np.ndarray:
 def look_at_homography(
     mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False
 ) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], int]:
-    """The geometry of the look-at warp (§4): ``(H, K_new, rect, bbox, side)``.
+    """The geometry of the look-at warp: ``(H, K_new, rect, bbox, side)``.
 
     ``H = K_new rect K⁻¹`` maps original pixels to the ``side × side`` warp (OpenCV pixel
     coordinates, centres at integers); ``K_new`` are the looked-at camera's intrinsics in the warp and
@@ -307,10 +352,33 @@ def look_at_homography(
     return H, K_new, rect, bbox, side
 
 
-def look_at_warp(
-    rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False
-) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int]]:
-    """Composite on white and warp the camera to look at the mask's bbox centre (§4).
+@dataclasses.dataclass(frozen=True, eq=False)
+class LookAt:
+    """The look-at warp of one image and the cameras it involves (:func:`look_at_warp_and_camera`).
+
+    Attributes:
+        warp: ``(S, S, 3)`` uint8, the image composited on white and warped (bilinear, white outside),
+            ``S = int(max(w, h) * (1 + 2 margin))`` for the mask's bbox of ``w × h``.
+        warp_mask: ``(S, S)`` uint8, the mask warped the same way (nearest; 1 on the object, 0 outside).
+        rect: ``(3, 3)`` float64 tensor, the look-at rotation, ``x_warp = rect @ x`` in the coordinates of
+            the camera the look-at starts from (:func:`gen2sm.geometry.look_at_rotation`).
+        bbox: ``(x1, y1, x2, y2)`` the tight mask box in that camera's image, max indices inclusive.
+        K: ``(3, 3)`` float64 intrinsics of the looked-at camera, in pixels of the warp resized to
+            ``size`` (``S`` when no size is given).
+        K_source: ``(3, 3)`` float64 intrinsics of the camera the look-at starts from: the given ``K``,
+            or with a roll the turned camera's, on the canvas that holds the whole turned image.
+    """
+
+    warp: np.ndarray
+    warp_mask: np.ndarray
+    rect: torch.Tensor
+    bbox: tuple[int, int, int, int]
+    K: np.ndarray
+    K_source: np.ndarray
+
+
+def look_at_warp(rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False) -> LookAt:
+    """Composite on white and warp the camera to look at the mask's bbox centre (:func:`look_at_homography`).
 
     Args:
         rgb: ``(H, W, 3)`` uint8.
@@ -320,31 +388,36 @@ def look_at_warp(
         exact: exact look-at rotation instead of the official approximation.
 
     Returns:
-        ``(warp (S, S, 3) uint8, warp_mask (S, S) uint8, rect (3, 3) float64, bbox)`` with
-        ``S = int(max(w, h) * (1 + 2 margin))``.
+        The :class:`LookAt`, its ``K`` in the warp's own pixels.
     """
-    return look_at_warp_and_camera(rgb, mask, K, margin=margin, exact=exact)[:4]
+    return look_at_warp_and_camera(rgb, mask, K, margin=margin, exact=exact)
 
 
 def look_at_warp_and_camera(
     rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float = 0.05, exact: bool = False, size: int | None = None,
     roll: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray]:
-    """:func:`look_at_warp` plus the looked-at camera's ``(3, 3)`` intrinsics, in pixels of the warp resized to ``size``
-    (default: the warp's own side ``S``).
+) -> LookAt:
+    """:func:`look_at_warp` with the looked-at camera's intrinsics in pixels of the warp resized to ``size``
+    (default: the warp's own side ``S``), and an optional in-plane ``roll``.
 
     With a ``roll`` (degrees) the camera is first turned about its optical axis (:func:`_roll_camera`):
     the look-at frames the object in the turned camera's image (its bbox, ``rect`` and the returned
     bbox are the turned camera's), and the image is resampled once, by the two homographies composed.
+
+    Returns:
+        The :class:`LookAt`.
+
+    Raises:
+        ValueError: no object is left in the image after the roll.
     """
-    return _look_at(rgb, mask, K, margin=margin, exact=exact, size=size, roll=roll)[:5]
+    return _look_at(rgb, mask, K, margin=margin, exact=exact, size=size, roll=roll)
 
 
 def _look_at(
     rgb: np.ndarray, mask: np.ndarray, K: np.ndarray, margin: float, exact: bool, size: int | None, roll: float,
     name: str = "the image",
-) -> tuple[np.ndarray, np.ndarray, torch.Tensor, tuple[int, int, int, int], np.ndarray, np.ndarray]:
-    """:func:`look_at_warp_and_camera`'s outputs and the intrinsics of the (turned) camera the look-at starts from."""
+) -> LookAt:
+    """:func:`look_at_warp_and_camera`, naming the image ``name`` in its error message."""
     pre, K_geo, mask_geo = _roll_camera(mask, K, roll) if roll else (np.eye(3), K, mask)
     if roll and not mask_geo.any():
         raise ValueError(f"no object left in {name} after a roll of {roll:g} degrees")
@@ -352,7 +425,7 @@ def _look_at(
     warp, warp_mask = _warp_on_white(rgb, mask, H @ pre, side)
     K_out = K_new.copy()
     K_out[:2] *= (side if size is None else size) / side
-    return warp, warp_mask, rect, bbox, K_out, K_geo
+    return LookAt(warp=warp, warp_mask=warp_mask, rect=rect, bbox=bbox, K=K_out, K_source=K_geo)
 
 
 def _to_tensor(a: np.ndarray) -> torch.Tensor:
@@ -366,6 +439,11 @@ def score_image(warp: np.ndarray, size: int) -> torch.Tensor:
 
 
 def _looked_at_viewpoint(pose: Any, rect: torch.Tensor) -> dict[str, float]:
+    """``{"elevation", "azimuth"}`` (degrees) of the looked-at camera ``rect @ R`` of a world-to-camera ``pose``.
+
+    Raises:
+        ValueError: ``pose`` is not a 3x4 or 4x4 matrix.
+    """
     P = torch.as_tensor(np.asarray(pose, dtype=np.float64))
     if P.ndim != 2 or P.shape[0] < 3 or P.shape[1] < 3:
         raise ValueError(f"meta['pose'] must be a 3x4 or 4x4 world-to-camera matrix, got shape {tuple(P.shape)}")
@@ -422,17 +500,57 @@ def load_view(
             mask (no object found), an object smaller than ``min_object_size``, a bad K, or an
             elevation outside [-90, 90].
     """
-    render_meta: dict = {}
-    if all(hasattr(source, a) for a in ("image", "mask", "K", "meta")) and not isinstance(source, torch.Tensor):
-        render = source
-        if mask is None:
-            mask = render.mask
-        if K is None:
-            K = render.K
-        render_meta = dict(render.meta)
-        source = render.image
+    source, mask, K, render_meta = _unpack_render(source, mask, K)
     rgb, alpha, file_meta, default_name = read_image(source)
+    label = name or default_name
     meta_all = {**file_meta, **render_meta, **(dict(meta) if meta else {})}
+    m = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label)
+    elevation = _check_view_settings(elevation, size, margin)
+    Km = _intrinsics(meta_all["K"] if K is None and "K" in meta_all else K, rgb.shape[1], rgb.shape[0])
+    check_finite([roll], "roll")
+    roll = float(roll)
+    original = {"image": rgb, "mask": m, "K": Km.copy(),
+                "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
+                             "white_threshold": white_threshold, "min_object_size": min_object_size}}
+    look = _look_at(rgb, m, Km, margin=margin, exact=exact_look_at, size=size, roll=roll, name=label)
+    if "pose" in meta_all:
+        meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], look.rect @ geometry.rotation_z(roll))
+    out_mask = cv2.resize(look.warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return View(
+        image=score_image(look.warp, size),
+        generation_image=_to_tensor(generation_thumbnail(look.warp, size)),
+        mask=torch.from_numpy(out_mask),
+        K=torch.from_numpy(look.K_source.copy()),
+        rect=look.rect,
+        bbox=look.bbox,
+        elevation=elevation,
+        meta=meta_all,
+        name=label,
+        image_K=torch.from_numpy(look.K),
+        roll=roll,
+        original=original,
+    )
+
+
+def _unpack_render(source: Any, mask: Any, K: Any) -> tuple[Any, Any, Any, dict]:
+    """A synthetic render's parts: ``(image, mask, K, meta)``, the given ``mask`` and ``K`` winning over the render's.
+
+    A render is an object with ``image``, ``mask``, ``K`` and ``meta`` attributes (such as
+    :class:`gen2sm.data.synthetic.Render`); any other ``source`` is returned as it is, with empty metadata.
+    """
+    if not all(hasattr(source, a) for a in ("image", "mask", "K", "meta")) or isinstance(source, torch.Tensor):
+        return source, mask, K, {}
+    return source.image, source.mask if mask is None else mask, source.K if K is None else K, dict(source.meta)
+
+
+def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_threshold: int, min_object_size: int,
+                 name: str) -> np.ndarray:
+    """``(H, W)`` bool object mask of :func:`load_view`: the given ``mask``, else the alpha channel, else not white.
+
+    Raises:
+        ValueError: a bad mask (:func:`_read_mask`), an empty one, or an object whose bbox is smaller
+            than ``min_object_size`` pixels on its longer side.
+    """
     h, w = rgb.shape[:2]
     if mask is not None:
         m = _read_mask(mask, (h, w))
@@ -442,16 +560,25 @@ def load_view(
         m = (rgb <= white_threshold).any(axis=-1)
     if not m.any():
         raise ValueError(
-            f"no object found in {name or default_name}: the mask is empty; pass mask=, or an image whose "
+            f"no object found in {name}: the mask is empty; pass mask=, or an image whose "
             "background is white or transparent"
         )
     ys, xs = np.nonzero(m)
     extent = (int(xs.max() - xs.min()) + 1, int(ys.max() - ys.min()) + 1)
     if max(extent) < int(min_object_size):
         raise ValueError(
-            f"the object in {name or default_name} is only {extent[0]}x{extent[1]} pixels; at least {int(min_object_size)} "
+            f"the object in {name} is only {extent[0]}x{extent[1]} pixels; at least {int(min_object_size)} "
             "pixels on its longer side are needed to estimate a pose: pass a larger image of it, or a correct mask"
         )
+    return m
+
+
+def _check_view_settings(elevation: float | None, size: Any, margin: float) -> float | None:
+    """:func:`load_view`'s ``elevation`` as a float (or ``None``), after checking it, ``size`` and ``margin``.
+
+    Raises:
+        ValueError: an elevation outside [-90, 90], a size that is not an integer >= 8, or a margin outside [0, 1).
+    """
     if elevation is not None:
         check_elevation(elevation, "elevation")
         elevation = float(elevation)
@@ -459,41 +586,24 @@ def load_view(
         raise ValueError(f"size must be an integer >= 8, got {size!r}")
     if not (0.0 <= margin < 1.0):
         raise ValueError(f"margin must be in [0, 1), got {margin}")
+    return elevation
 
-    if K is None and "K" in meta_all:
-        K = meta_all["K"]
-    Km = _default_K(w, h) if K is None else np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K, dtype=np.float64)
+
+def _intrinsics(K: Any, width: int, height: int) -> np.ndarray:
+    """``(3, 3)`` float64 intrinsics from ``K`` (array, tensor or nested lists), or the default of a ``width × height`` image.
+
+    The default is ``f = sqrt(w² + h²)`` with the principal point at the image centre.
+
+    Raises:
+        ValueError: ``K`` is not ``(3, 3)``, holds NaN/inf, or has a non-positive focal length.
+    """
+    Km = _default_K(width, height) if K is None else np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K, dtype=np.float64)
     if Km.shape != (3, 3):
         raise ValueError(f"K must have shape (3, 3), got {Km.shape}")
     check_finite(Km, "K")
     if Km[0, 0] <= 0 or Km[1, 1] <= 0:
         raise ValueError(f"K must have positive focal lengths, got fx={Km[0, 0]}, fy={Km[1, 1]}")
-
-    check_finite([roll], "roll")
-    roll = float(roll)
-    original = {"image": rgb, "mask": m, "K": Km.copy(),
-                "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
-                             "white_threshold": white_threshold, "min_object_size": min_object_size}}
-    warp, warp_mask, rect, bbox, K_image, warp_K = _look_at(rgb, m, Km, margin=margin, exact=exact_look_at, size=size,
-                                                             roll=roll, name=name or default_name)
-    if "pose" in meta_all:
-        meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], rect @ geometry.rotation_z(roll))
-    out_mask = cv2.resize(warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
-
-    return View(
-        image=score_image(warp, size),
-        generation_image=_to_tensor(generation_thumbnail(warp, size)),
-        mask=torch.from_numpy(out_mask),
-        K=torch.from_numpy(warp_K.copy()),
-        rect=rect,
-        bbox=bbox,
-        elevation=elevation,
-        meta=meta_all,
-        name=name or default_name,
-        image_K=torch.from_numpy(K_image),
-        roll=roll,
-        original=original,
-    )
+    return Km
 
 
 def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -115,3 +115,15 @@ class Quadratic:
         d = torch.remainder(az - self.a0 + 180.0, 360.0) - 180.0
         full = self.a * (el - self.e0) ** 2 + self.b * d**2 + self.c * (dr - self.d0) ** 2
         return full * n_used / self.n_terms
+
+
+def single_start_trust(**kwargs):
+    """A :class:`gen2sm.search.TrustRegionRefine` with one start, every term, a 2° first step and the
+    cautious model restart (``reset_cos=0.5``): the plain setting the search tests vary one knob of
+    (the class's defaults are ``search=grid_trust``'s)."""
+    import math
+
+    from gen2sm.search import TrustRegionRefine
+
+    settings = {"iterations": 8, "step": 2.0, "starts": 1, "term_stride": 1, "alternative_ratio": math.inf, "reset_cos": 0.5}
+    return TrustRegionRefine(**{**settings, **kwargs})

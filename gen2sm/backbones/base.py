@@ -10,7 +10,7 @@ A backbone is a :class:`torch.nn.Module` that
 * generates novel views — :meth:`NovelViewBackbone.generate`.
 
 Conventions at this interface (one internal relative-pose type, converted to each model's own
-embedding in one place per backbone, ``backbones.md`` §1.2):
+embedding in one place per backbone):
 
 * angles in **radians**: ``d_elevation = elevation_target - elevation_condition`` (positive = the
   target camera is higher), ``d_azimuth = azimuth_target - azimuth_condition`` (counter-clockwise
@@ -20,7 +20,7 @@ embedding in one place per backbone, ``backbones.md`` §1.2):
 * images are ``(B, 3, H, W)`` float in [0, 1] on white; backbones resize to their own size;
 * everything returned for score arithmetic is ``float32`` whatever the model dtype.
 
-Capabilities (``backbones.md`` §4.2) describe what a backbone can do, so scores can refuse what
+Capabilities describe what a backbone can do, so scores can refuse what
 they cannot use instead of silently producing nonsense.
 """
 

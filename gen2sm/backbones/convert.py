@@ -15,7 +15,7 @@ diffusers-format folder that :meth:`gen2sm.backbones.zero123.Zero123Backbone.fro
   the same OpenAI weights).
 * ``cc_projection.*`` becomes the camera projection (``cc_projection/``, keys ``projection.*``).
 * The converted scheduler is never trusted: the folder gets the Zero123 schedule from constants
-  (the diffusers conversion script can write ``beta 0.02..0.085``, ``backbones.md`` §2.2).
+  (the diffusers conversion script can write a wrong ``beta 0.02..0.085`` schedule).
 """
 
 from __future__ import annotations
@@ -128,6 +128,11 @@ def _ema_state_dict(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 def _load_strict(module: torch.nn.Module, sd: dict[str, torch.Tensor], name: str) -> None:
+    """Load ``sd`` into ``module`` requiring every key to match, both ways.
+
+    Raises:
+        ValueError: missing or unexpected keys, or tensors of other shapes (named ``name`` in the message).
+    """
     try:
         missing, unexpected = module.load_state_dict(sd, strict=False)
     except RuntimeError as exc:  # size mismatches
@@ -214,63 +219,21 @@ def convert_checkpoint(
 
     Returns:
         The folder.
+
+    Raises:
+        ValueError: an unreadable checkpoint or one that is not Zero123's (no UNet weights, no
+            ``cc_projection``, weights that do not fit the config), a config with another noise schedule,
+            no EMA weights with ``ema``, or no CLIP image tower and no ``image_encoder``.
     """
-    import yaml
-    from diffusers import AutoencoderKL, UNet2DConditionModel
-    from diffusers.loaders.single_file_utils import (
-        convert_ldm_unet_checkpoint,
-        convert_ldm_vae_checkpoint,
-        create_unet_diffusers_config_from_ldm,
-        create_vae_diffusers_config_from_ldm,
-    )
+    from gen2sm.backbones.zero123_io import save_zero123
 
-    from gen2sm.backbones.zero123_io import SCALE_FACTOR, save_zero123
-
-    if isinstance(original_config, (str, os.PathLike)):
-        cfg = yaml.safe_load(Path(original_config).read_text())
-    else:
-        cfg = copy.deepcopy(original_config or ZERO123_LDM_CONFIG)
-    params = cfg["model"]["params"]
-    for key, want in (("linear_start", 0.00085), ("linear_end", 0.012), ("timesteps", 1000)):
-        if key in params and abs(float(params[key]) - want) > 1e-9:
-            raise ValueError(f"the original config has {key}={params[key]}, but Zero123 uses {want}")
+    cfg = _original_config(original_config)
     sd = load_checkpoint(checkpoint)
     if not any(k.startswith(UNET_PREFIX) for k in sd):
         raise ValueError(f"'{checkpoint}' has no '{UNET_PREFIX}*' weights; is it an LDM Zero123 checkpoint?")
-    unet_src = _ema_state_dict(sd) if ema else sd
-
-    unet_cfg = create_unet_diffusers_config_from_ldm(cfg, sd)
-    unet_cfg["sample_size"] = int(params["unet_config"]["params"].get("image_size", 32))
-    unet = UNet2DConditionModel(**unet_cfg)
-    _load_strict(unet, convert_ldm_unet_checkpoint(unet_src, unet_cfg), "unet")
-
-    vae_cfg = create_vae_diffusers_config_from_ldm(cfg, sd, scaling_factor=SCALE_FACTOR)
-    vae_cfg["sample_size"] = int(params["first_stage_config"]["params"]["ddconfig"].get("resolution", 256))
-    vae = AutoencoderKL(**vae_cfg)
-    _load_strict(vae, convert_ldm_vae_checkpoint(sd, vae_cfg), "vae")
-
-    visual = [k[: -len("conv1.weight")] for k in sd if k.endswith("visual.conv1.weight")]
-    if visual:
-        clip, _ = clip_visual_to_hf(sd, visual[0])
-        clip_source = "checkpoint"
-    elif image_encoder is not None:
-        from transformers import CLIPVisionModelWithProjection
-
-        clip = CLIPVisionModelWithProjection.from_pretrained(str(image_encoder), local_files_only=True)
-        clip_source = str(image_encoder)
-    else:
-        raise ValueError(
-            "the checkpoint holds no CLIP image tower (no '*visual.conv1.weight'); pass image_encoder=DIR (--image-encoder) "
-            "with a CLIPVisionModelWithProjection folder of OpenAI ViT-L/14, e.g. the image_encoder/ of "
-            "lambdalabs/sd-image-variations-diffusers"
-        )
-    if "cc_projection.weight" not in sd:
-        raise ValueError("the checkpoint has no 'cc_projection.weight': not a Zero123 checkpoint")
-    w, b = sd["cc_projection.weight"], sd["cc_projection.bias"]
-    projection = torch.nn.Linear(w.shape[1], w.shape[0])
-    with torch.no_grad():
-        projection.weight.copy_(w)
-        projection.bias.copy_(b)
+    unet, vae = _convert_unet(cfg, sd, ema), _convert_vae(cfg, sd)
+    clip, clip_source = _clip_tower(sd, image_encoder)
+    projection = _camera_projection(sd)
     if dtype != torch.float32:
         for m in (unet, vae, clip, projection):
             m.to(dtype)
@@ -282,3 +245,94 @@ def convert_checkpoint(
         "dtype": str(dtype).replace("torch.", ""),
     }
     return save_zero123(out_dir, unet, vae, clip, projection, layout=layout, info=info)
+
+
+def _original_config(original_config: str | os.PathLike | dict | None) -> dict:
+    """The original LDM config: a YAML file read, a dict copied, or :data:`ZERO123_LDM_CONFIG`.
+
+    Raises:
+        ValueError: its noise schedule is not Zero123's (``linear_start`` 0.00085, ``linear_end`` 0.012,
+            1000 timesteps).
+    """
+    import yaml
+
+    if isinstance(original_config, (str, os.PathLike)):
+        cfg = yaml.safe_load(Path(original_config).read_text())
+    else:
+        cfg = copy.deepcopy(original_config or ZERO123_LDM_CONFIG)
+    params = cfg["model"]["params"]
+    for key, want in (("linear_start", 0.00085), ("linear_end", 0.012), ("timesteps", 1000)):
+        if key in params and abs(float(params[key]) - want) > 1e-9:
+            raise ValueError(f"the original config has {key}={params[key]}, but Zero123 uses {want}")
+    return cfg
+
+
+def _convert_unet(cfg: dict, sd: dict[str, torch.Tensor], ema: bool) -> Any:
+    """The diffusers ``UNet2DConditionModel`` of the checkpoint (its EMA copy with ``ema``), by diffusers' converter.
+
+    Raises:
+        ValueError: no EMA weights with ``ema``, or weights that do not fit the config's architecture.
+    """
+    from diffusers import UNet2DConditionModel
+    from diffusers.loaders.single_file_utils import convert_ldm_unet_checkpoint, create_unet_diffusers_config_from_ldm
+
+    unet_src = _ema_state_dict(sd) if ema else sd
+    unet_cfg = create_unet_diffusers_config_from_ldm(cfg, sd)
+    unet_cfg["sample_size"] = int(cfg["model"]["params"]["unet_config"]["params"].get("image_size", 32))
+    unet = UNet2DConditionModel(**unet_cfg)
+    _load_strict(unet, convert_ldm_unet_checkpoint(unet_src, unet_cfg), "unet")
+    return unet
+
+
+def _convert_vae(cfg: dict, sd: dict[str, torch.Tensor]) -> Any:
+    """The diffusers ``AutoencoderKL`` of the checkpoint (Zero123's latent scale), by diffusers' converter.
+
+    Raises:
+        ValueError: weights that do not fit the config's architecture.
+    """
+    from diffusers import AutoencoderKL
+    from diffusers.loaders.single_file_utils import convert_ldm_vae_checkpoint, create_vae_diffusers_config_from_ldm
+
+    from gen2sm.backbones.zero123_io import SCALE_FACTOR
+
+    vae_cfg = create_vae_diffusers_config_from_ldm(cfg, sd, scaling_factor=SCALE_FACTOR)
+    vae_cfg["sample_size"] = int(cfg["model"]["params"]["first_stage_config"]["params"]["ddconfig"].get("resolution", 256))
+    vae = AutoencoderKL(**vae_cfg)
+    _load_strict(vae, convert_ldm_vae_checkpoint(sd, vae_cfg), "vae")
+    return vae
+
+
+def _clip_tower(sd: dict[str, torch.Tensor], image_encoder: str | os.PathLike | None) -> tuple[Any, str]:
+    """``(CLIPVisionModelWithProjection, where it came from)``: the checkpoint's own tower, else ``image_encoder``'s.
+
+    Raises:
+        ValueError: the checkpoint holds no CLIP image tower and no ``image_encoder`` folder is given.
+    """
+    visual = [k[: -len("conv1.weight")] for k in sd if k.endswith("visual.conv1.weight")]
+    if visual:
+        return clip_visual_to_hf(sd, visual[0])[0], "checkpoint"
+    if image_encoder is not None:
+        from transformers import CLIPVisionModelWithProjection
+
+        return CLIPVisionModelWithProjection.from_pretrained(str(image_encoder), local_files_only=True), str(image_encoder)
+    raise ValueError(
+        "the checkpoint holds no CLIP image tower (no '*visual.conv1.weight'); pass image_encoder=DIR (--image-encoder) "
+        "with a CLIPVisionModelWithProjection folder of OpenAI ViT-L/14, e.g. the image_encoder/ of "
+        "lambdalabs/sd-image-variations-diffusers"
+    )
+
+
+def _camera_projection(sd: dict[str, torch.Tensor]) -> torch.nn.Linear:
+    """The camera projection ``cc_projection`` (CLIP embedding and camera → conditioning) as a ``torch.nn.Linear``.
+
+    Raises:
+        ValueError: the checkpoint has no ``cc_projection.weight`` (not a Zero123 checkpoint).
+    """
+    if "cc_projection.weight" not in sd:
+        raise ValueError("the checkpoint has no 'cc_projection.weight': not a Zero123 checkpoint")
+    w, b = sd["cc_projection.weight"], sd["cc_projection.bias"]
+    projection = torch.nn.Linear(w.shape[1], w.shape[0])
+    with torch.no_grad():
+        projection.weight.copy_(w)
+        projection.bias.copy_(b)
+    return projection

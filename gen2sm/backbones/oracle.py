@@ -180,7 +180,8 @@ class OracleBackbone(NovelViewBackbone):
                 raise ValueError(
                     "the oracle backbone needs the true viewpoint of every condition image, but View.meta has no "
                     "'looked_at_viewpoint'/'viewpoint'; load synthetic renders (or PNGs written by "
-                    "gen2sm.data.synthetic.save_render) with load_view"
+                    "gen2sm.data.synthetic.save_render) with load_view, or the views of a dataset whose poses are known "
+                    "in a z-up frame (gen2sm.data.datasets.load_pair_view, as gen2sm eval does)"
                 )
             rows.append([float(looked_at["elevation"]), float(looked_at["azimuth"]), float(position.get("radius", 1.8))])
         return Condition({"viewpoint": torch.tensor(rows, dtype=torch.float64, device=self.device)})
@@ -302,9 +303,9 @@ class OracleBackbone(NovelViewBackbone):
 
         render = self._renderer.render(elevation, azimuth, radius)
         self.renders += 1
-        warp, _, rect, _, K_image = look_at_warp_and_camera(render.image, render.mask, render.K, size=self.image_size)
-        el, az = geometry.rotation_to_viewpoint(rect @ torch.from_numpy(render.pose[:3, :3]))
-        return score_image(warp, self.image_size), (float(el), float(az)), K_image.tolist()
+        look = look_at_warp_and_camera(render.image, render.mask, render.K, size=self.image_size)
+        el, az = geometry.rotation_to_viewpoint(look.rect @ torch.from_numpy(render.pose[:3, :3]))
+        return score_image(look.warp, self.image_size), (float(el), float(az)), look.K.tolist()
 
     def _solve(
         self, elevation: float, azimuth: float, radius: float

@@ -1,8 +1,8 @@
-r"""Extra camera pathways of gen2sm's own Zero123-style models: ray maps and camera FiLM.
+r"""Extra camera pathways of gen2sm's own Zero123-style models: ray maps, warps and camera FiLM.
 
-The real Zero123 sees the camera only through one cross-attention token (``backbones.md`` §1.3),
-which acts as a learned per-channel bias; a small model trained briefly ignores it (issue 4). A
-model that declares these pathways in its folder's ``gen2sm.json`` also receives the camera as
+The real Zero123 sees the camera only through one cross-attention token, which acts as a learned
+per-channel bias (one token: the same attention output at every pixel); a small model trained
+briefly on it learns to ignore the camera. A model that declares these pathways in its folder's ``gen2sm.json`` also receives the camera as
 
 * ``"camera_rays"``: per-pixel **Plücker ray maps** of the target camera, concatenated to the UNet
   input after the noisy target and the condition image (6 channels: unit direction ``d`` and
@@ -43,7 +43,6 @@ z forward), so the identity delta gives the condition camera's own rays: ``d ∝
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 
 import torch
@@ -54,7 +53,7 @@ from gen2sm.backbones.camera import camera_embedding
 __all__ = [
     "PATHWAYS", "RAY_FOV", "RAY_RADIUS", "RAY_CHANNELS", "SPHERE_RADIUS", "WARP_CHANNELS",
     "SPLAT_CHANNELS", "plucker_rays", "sphere_warp", "nominal_intrinsics", "nominal_relative_pose", "foreground_mask",
-    "depth_splat", "check_pathways", "pathway_input", "unet_input", "input_channels",
+    "depth_splat", "check_pathways", "pathway_input", "input_channels",
 ]
 
 #: the pathways a model may declare
@@ -356,26 +355,3 @@ def pathway_input(
             labels = labels * keep.view(-1, 1)
     return torch.cat(parts, dim=1), labels
 
-
-def unet_input(
-    x_t: torch.Tensor,
-    concat: torch.Tensor,
-    embedding: torch.Tensor,
-    pathways: Sequence[str],
-    fov: float = RAY_FOV,
-    unconditional: torch.Tensor | None = None,
-    cond_elevation: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Deprecated: :func:`pathway_input` from a Zero123 camera vector ``T = [-Δel, sin Δaz, cos Δaz, Δr]`` ``(B, 4)``.
-
-    Unpacks ``T`` (``Δaz = atan2(sin, cos)``) and calls :func:`pathway_input`; gen2sm itself passes
-    the relative viewpoint directly. Kept for one release.
-    """
-    warnings.warn(
-        "gen2sm.backbones.pathways.unet_input(embedding, ...) is deprecated; pass the relative viewpoint to pathway_input",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    emb = embedding.float()
-    return pathway_input(x_t, concat, -emb[:, 0], torch.atan2(emb[:, 1], emb[:, 2]), emb[:, 3], pathways, fov,
-                         unconditional, cond_elevation)

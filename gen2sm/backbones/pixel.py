@@ -22,7 +22,7 @@ Conventions (each pinned by a test):
   η = 0 (:func:`gen2sm.backbones.sampling.ddim_generate`); images are ``clamp((x + 1) / 2, 0, 1)``.
 
 The folder layout is in :mod:`gen2sm.backbones.zero123_io`; the shipped model's architecture and
-training schedule are :mod:`gen2sm.backbones.zero123_tiny`.
+training schedule are :mod:`gen2sm.backbones.shipped`.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class PixelBackbone(UNetBackbone):
     """A pixel-space Zero123-style model with camera pathways (see the module docstring).
 
     Build it with :meth:`from_pretrained` (a folder written by ``gen2sm train`` or the shipped one,
-    :func:`gen2sm.backbones.zero123_tiny.load_tiny`) or from a UNet.
+    :func:`gen2sm.backbones.shipped.load_shipped`) or from a UNet.
 
     Args:
         unet: ``UNet2DConditionModel`` with ``2 C (+ 6 rays) (+ 4 warp)`` input and ``C`` output channels.

@@ -1,6 +1,6 @@
 r"""Zero123, Zero123-XL and Stable Zero123 through diffusers/transformers components.
 
-The model (``backbones.md`` §1, §3) is the Stable Diffusion 1 UNet with 8 input channels — the
+The model is the Stable Diffusion 1 UNet with 8 input channels — the
 noisy target latent, then the **unscaled** VAE posterior mode of the condition image
 (``c_concat``) — whose cross-attention context is one 768-d token:
 ``projection(cat[CLIP image embedding, T])`` with ``projection = Linear(772 → 768)`` and the camera
@@ -23,7 +23,7 @@ Conventions implemented here, each pinned by a known-answer test:
 * **sampling**: DDIM 50 steps, timesteps 981…1, guidance 3.0, eta 1.0 (official), seeded; decoded
   ``clamp((x + 1) / 2, 0, 1)``.
 * the noise schedule is **rebuilt from constants**; a folder whose scheduler config disagrees is
-  refused (the diffusers conversion script can write ``beta 0.02..0.085``, ``backbones.md`` §2.2).
+  refused (the diffusers conversion script can write ``beta 0.02..0.085``).
 
 Loading (:meth:`Zero123Backbone.from_pretrained`) is per component from a local diffusers-format
 folder — ``unet/`` (UNet2DConditionModel), ``vae/`` (AutoencoderKL), ``image_encoder/``
@@ -36,7 +36,7 @@ gen2sm's own **pixel-space** models are a class of their own, :class:`gen2sm.bac
 both run their UNet through the shared guidance and DDIM loop of :mod:`gen2sm.backbones.sampling`.
 Folder layouts, constants and component checks live in :mod:`gen2sm.backbones.zero123_io`.
 
-**Other model families** (capabilities, ``backbones.md`` §4): the interface admits them without
+**Other model families** (:class:`~gen2sm.backbones.base.Capabilities`): the interface admits them without
 changing the scores, which check :attr:`Capabilities.scores_arbitrary_pose`:
 
 * *SV3D* (``pose_mode="orbit_sequence"``, 21 joint frames, EDM v-prediction at 576 px): a backbone
@@ -50,7 +50,6 @@ changing the scores, which check :attr:`Capabilities.scores_arbitrary_pose`:
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -114,20 +113,12 @@ class Zero123Backbone(UNetBackbone):
         max_rows: rows per UNet call inside :meth:`predict_noise` (``None``: all at once).
         gradient_checkpointing: checkpoint the UNet blocks when gradients are needed (refinement).
         info: provenance recorded in :meth:`identity` (folder, EMA or not, ...).
-
-    Deprecated (for one release): ``Zero123Backbone(unet, None, None, None, pathways=..., scheduler_config=...)``
-    returns a :class:`~gen2sm.backbones.pixel.PixelBackbone`, as the single class of earlier releases did.
     """
 
     #: the latent is a VAE latent, not the image
     pixel = False
     #: Zero123 predicts the noise
     prediction_type = "epsilon"
-
-    def __new__(cls, unet: Any = None, vae: Any = None, *args: Any, **kwargs: Any) -> Any:
-        if cls is Zero123Backbone and unet is not None and vae is None:
-            return _legacy_pixel_model(unet, *args, **kwargs)
-        return super().__new__(cls)
 
     def __init__(
         self,
@@ -139,16 +130,10 @@ class Zero123Backbone(UNetBackbone):
         max_rows: int | None = None,
         gradient_checkpointing: bool = False,
         info: Mapping[str, Any] | None = None,
-        pathways: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if flavor not in FLAVORS:
             raise ValueError(f"flavor must be one of {FLAVORS}, got {flavor!r}")
-        if pathways:
-            raise ValueError(
-                f"camera pathways {list(pathways)} are only supported by pixel-space models "
-                "(gen2sm.backbones.pixel.PixelBackbone)"
-            )
         check_components(unet, vae, image_encoder, projection)
         self.unet, self.vae, self.image_encoder, self.projection = unet, vae, image_encoder, projection
         self.flavor = flavor
@@ -196,10 +181,10 @@ class Zero123Backbone(UNetBackbone):
         path: str | os.PathLike,
         flavor: Flavor = "zero123",
         dtype: torch.dtype | str = torch.float32,
-        device: torch.device | str = "cpu",
+        device: torch.device | str = "auto",
         variant: str | None = None,
         **kwargs: Any,
-    ) -> Any:
+    ) -> Zero123Backbone:
         """Load a diffusers-format Zero123 folder component by component (local files only).
 
         Args:
@@ -208,27 +193,19 @@ class Zero123Backbone(UNetBackbone):
             flavor: ``"zero123"`` or ``"stable_zero123"`` (must be given: weights do not tell).
             dtype: dtype of every component (e.g. ``torch.bfloat16`` on a GPU; names like
                 ``"bf16"`` work too).
-            device: device of every component; ``"auto"`` picks CUDA when available.
+            device: device of every component; ``"auto"`` (the default) picks CUDA when available.
             variant: weight-file variant, e.g. ``"fp16"`` or ``"fp16_ema"``.
             **kwargs: ``max_rows``, ``gradient_checkpointing``.
-
-        Deprecated (for one release): a pixel-space model folder is loaded as a
-        :class:`~gen2sm.backbones.pixel.PixelBackbone` (use its ``from_pretrained``).
 
         Raises:
             ValueError: missing folder or component, a scheduler that disagrees with the Zero123
                 schedule, or shapes that do not fit together (the message names the component).
         """
         if is_pixel_folder(path):
-            warnings.warn(
-                "Zero123Backbone.from_pretrained of a pixel-space model folder is deprecated; "
-                "use gen2sm.backbones.pixel.PixelBackbone.from_pretrained",
-                DeprecationWarning,
-                stacklevel=2,
+            raise ValueError(
+                f"'{path}' holds a pixel-space model of gen2sm's own (its gen2sm.json says so): load it with "
+                "gen2sm.backbones.pixel.PixelBackbone.from_pretrained, or gen2sm.backbones.auto.load_backbone for either kind"
             )
-            from gen2sm.backbones.pixel import PixelBackbone
-
-            return PixelBackbone.from_pretrained(path, dtype=dtype, device=device, variant=variant, **kwargs)
         dtype = resolve_dtype(dtype)
         unet, vae, image_encoder, projection, info = load_zero123_components(path, dtype=dtype, variant=variant)
         model = cls(unet, vae, image_encoder, projection, flavor=flavor, info=info, **kwargs)
@@ -305,43 +282,13 @@ class Zero123Backbone(UNetBackbone):
         return ddim_scheduler()
 
 
-def _legacy_pixel_model(
-    unet: Any,
-    image_encoder: Any = None,
-    projection: Any = None,
-    flavor: str = "zero123",
-    max_rows: int | None = None,
-    gradient_checkpointing: bool = False,
-    info: Mapping[str, Any] | None = None,
-    pathways: Sequence[str] = (),
-    scheduler_config: Mapping[str, Any] | None = None,
-    ray_fov: float | None = None,
-) -> Any:
-    """The deprecated ``Zero123Backbone(unet, None, None, None, ...)`` form: a :class:`PixelBackbone`."""
-    warnings.warn(
-        "Zero123Backbone(unet, None, None, None, ...) for a pixel-space model is deprecated; "
-        "use gen2sm.backbones.pixel.PixelBackbone(unet, pathways=..., scheduler_config=...)",
-        DeprecationWarning,
-        stacklevel=3,
-    )
-    if image_encoder is not None or projection is not None:
-        raise ValueError("a pixel-space pathway model (vae=None) has no image_encoder and no camera projection")
-    if flavor != "zero123":
-        raise ValueError("pixel-space pathway models use the zero123 camera vector; flavor must be 'zero123'")
-    from gen2sm.backbones.pixel import PixelBackbone
-
-    kwargs: dict[str, Any] = {} if ray_fov is None else {"ray_fov": ray_fov}
-    return PixelBackbone(unet, pathways=pathways, scheduler_config=scheduler_config, max_rows=max_rows,
-                         gradient_checkpointing=gradient_checkpointing, info=info, **kwargs)
-
-
 def random_components(size: str = "tiny", seed: int = 0, dtype: torch.dtype = torch.float32) -> tuple[Any, Any, Any, torch.nn.Linear]:
     """Randomly initialised Zero123 components: ``"tiny"`` (tests, CPU benchmarks) or ``"real"``.
 
     ``"tiny"`` keeps every interface shape of the real model (8-channel UNet at a 32² latent, an
     8×-downsampling VAE at 256 px, a CLIP tower at 224 px with a 768-d projection, Linear(772, 768))
     with about 0.5 M parameters; ``"real"`` is the Zero123 architecture (859.5 M-parameter UNet,
-    ``backbones.md`` §2.2), with the real cost — for timings, never for results.
+    the published UNet config), with the real cost — for timings, never for results.
 
     Returns:
         ``(unet, vae, image_encoder, projection)``, seeded, in ``dtype``.

@@ -3,7 +3,7 @@
 Everything here is about weights on disk and whether components fit together; the models
 themselves are :mod:`gen2sm.backbones.zero123` (latent space) and :mod:`gen2sm.backbones.pixel`.
 
-A **Zero123 folder** (diffusers format, ``backbones.md`` §2.3)::
+A **Zero123 folder** (diffusers format)::
 
     FOLDER/
       unet/              config.json + diffusion_pytorch_model[.VARIANT].{safetensors,bin}
@@ -97,7 +97,7 @@ def resolve_folder(path: str | os.PathLike) -> Path:
 
 
 def check_scheduler(folder: Path) -> None:
-    """Refuse a folder whose scheduler disagrees with the Zero123 schedule (``backbones.md`` §2.2)."""
+    """Refuse a folder whose scheduler disagrees with the Zero123 schedule (the conversion script of diffusers can write ``beta 0.02..0.085``)."""
     cfg_path = folder / "scheduler" / "scheduler_config.json"
     if not cfg_path.is_file():
         return

@@ -2,7 +2,8 @@
 # `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
 #
 # Groups choose implementations:   backbone=...  score=...  search=...  elevation=...  roll=...
-# Top-level knobs are shared by the implementations and set by presets:
+# Top-level knobs are shared by the implementations and set by presets (a search's own settings,
+# e.g. search.strategies.sgd.iterations, live in its node):
 defaults:
   - _self_
   - backbone: zero123_105000
@@ -15,8 +16,6 @@ defaults:
 n_views: 64            # N, intermediate views (two-side score)
 n_samples: 2           # M in search stages
 n_samples_refine: 2    # M in refine stages
-refine_iterations: 4   # SGD steps
-refine_lr: 1400.0      # SGD learning rate (degrees per unit gradient; every score's loss is scaled for it)
 timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores' fixed timesteps (official)
 weighting: eps         # denoiser scores' row weighting: eps (paper, official) or x0 (eps-MSE x (1 - abar) / abar)
 chunk_rows: 256        # denoiser rows per model call

@@ -14,6 +14,7 @@ most 20 per object, from the dataset's reference view) and serialise to JSON lin
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,8 @@ import numpy as np
 
 from gen2sm.data.pose_pairs import ObjectViews, PosePair, sample_pairs
 
-__all__ = ["KINDS", "detect_kind", "read_dataset", "dataset_pairs", "pair_to_dict", "pair_from_dict", "load_views", "load_pair_view"]
+__all__ = ["KINDS", "detect_kind", "read_dataset", "dataset_pairs", "pair_to_dict", "pair_from_dict", "load_views", "load_pair_view",
+           "camera_viewpoint"]
 
 KINDS = ("gso", "navi", "folder")
 
@@ -114,7 +116,10 @@ def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True) -> 
     Where the dataset knows the elevations (a z-up frame), the view gets its pose in
     ``meta["pose"]``, so it knows its **looked-at** viewpoint (``meta["looked_at_viewpoint"]``, what
     the method estimates), and with ``known_elevations`` that looked-at elevation is set as the
-    view's elevation; otherwise none is set (an elevation estimator must supply it).
+    view's elevation; otherwise none is set (an elevation estimator must supply it). Such a view
+    also gets its camera position ``meta["viewpoint"]`` (:func:`camera_viewpoint` of the pose)
+    unless the image carries one of its own (a PNG written by
+    :func:`gen2sm.data.synthetic.save_render`, whose viewpoint is kept as rendered).
 
     Raises:
         ValueError: a bad ``side``, a missing or unreadable image or mask, or an image whose object is too small.
@@ -129,10 +134,40 @@ def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True) -> 
         raise ValueError(f"{pair.object}: image {path} is missing")
     meta = {"pose": np.asarray(pose).tolist()} if elevation is not None and pose is not None else None
     view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta)
+    if meta is not None and "viewpoint" not in view.meta:
+        view = dataclasses.replace(view, meta={**view.meta, "viewpoint": camera_viewpoint(pose)})
     if known_elevations and elevation is not None:
         looked_at = view.meta.get("looked_at_viewpoint")
         view = view.with_elevation(float(looked_at["elevation"]) if looked_at else float(elevation))
     return view
+
+
+def camera_viewpoint(pose: np.ndarray) -> dict[str, float]:
+    """The camera position of a world-to-camera pose as a viewpoint: ``{"elevation", "azimuth", "radius"}``.
+
+    The camera centre :math:`c = -R^\top t` in spherical coordinates about the world origin, the
+    inverse of :func:`gen2sm.geometry.camera_center`: elevation ``asin(c_z / |c|)`` and azimuth
+    ``atan2(c_y, c_x)`` in degrees (azimuth in [0, 360)), radius ``|c|``.
+
+    Raises:
+        ValueError: a pose that is not 3x4 or 4x4, or a camera at the origin.
+
+    Example:
+        >>> from gen2sm.geometry import viewpoint_to_pose
+        >>> vp = camera_viewpoint(viewpoint_to_pose(30.0, 200.0, 1.8).numpy())
+        >>> [round(vp[k], 6) for k in ("elevation", "azimuth", "radius")]
+        [30.0, 200.0, 1.8]
+    """
+    P = np.asarray(pose, dtype=np.float64)
+    if P.shape not in ((3, 4), (4, 4)):
+        raise ValueError(f"a pose must be a 3x4 or 4x4 world-to-camera matrix, got shape {P.shape}")
+    center = -P[:3, :3].T @ P[:3, 3]
+    radius = float(np.linalg.norm(center))
+    if not radius > 0.0:
+        raise ValueError("the camera is at the world origin: its viewpoint is undefined")
+    elevation = float(np.degrees(np.arcsin(np.clip(center[2] / radius, -1.0, 1.0))))
+    azimuth = float(np.degrees(np.arctan2(center[1], center[0])) % 360.0)
+    return {"elevation": elevation, "azimuth": azimuth, "radius": radius}
 
 
 def load_views(pair: PosePair, known_elevations: bool = True) -> tuple[Any, Any]:

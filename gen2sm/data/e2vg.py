@@ -1,4 +1,4 @@
-r"""Readers of E2VG's test sets: GSO renders and NAVI photos (``official-code.md`` §8).
+r"""Readers of E2VG's test sets, as its official evaluation code reads them: GSO renders and NAVI photos.
 
 gen2sm never downloads them; point the readers at your copies (E2VG's README says where to get
 ``gso-renderings.zip`` and NAVI v1.0, ``navi_v1.tar.gz``).

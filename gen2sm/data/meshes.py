@@ -7,7 +7,8 @@
 * :func:`normalise_mesh` — the object frame: bounding-box centre at the origin, largest side 1, z up.
 
 Rendering them is :mod:`gen2sm.data.synthetic` (whose docstring states every convention), which
-re-exports these names.
+re-exports these names. The meshes are trimesh's, part of the ``render`` extra
+(``pip install "gen2sm[render]"``); trimesh is imported when a function here first needs it.
 """
 
 from __future__ import annotations
@@ -16,19 +17,27 @@ import colorsys
 import math
 import os
 from pathlib import Path
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
-import trimesh
 
 from gen2sm._checks import check_positive_int
+from gen2sm._optional import optional_import
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = ["MESH_NAMES", "MeshLike", "load_mesh", "normalise_mesh", "procedural_object", "save_mesh"]
 
-MeshLike = Union[trimesh.Trimesh, trimesh.Scene]
+MeshLike = Union["trimesh.Trimesh", "trimesh.Scene"]
 
 #: Mesh names that :func:`load_mesh` knows besides file paths (``"procedural:<seed>"`` for any seed).
 MESH_NAMES = ("duck", "procedural:<seed>")
+
+
+def _trimesh():
+    """The trimesh module (the ``render`` extra), imported on first use."""
+    return optional_import("trimesh", "gen2sm's synthetic meshes (gen2sm.data.meshes)")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -144,7 +153,7 @@ def _ellipsoid(radii: np.ndarray, edge: float) -> tuple[np.ndarray, np.ndarray]:
     """Ellipsoid centred at the origin from a uniformly subdivided icosphere."""
     r = float(np.max(radii))
     subdivisions = int(np.clip(math.ceil(math.log2(max(1.1 * r / edge, 1.0))), 1, 5))
-    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    sphere = _trimesh().creation.icosphere(subdivisions=subdivisions, radius=1.0)
     v = np.asarray(sphere.vertices, dtype=np.float64) * np.asarray(radii)
     return v, _orient_outward(v, np.asarray(sphere.faces, dtype=np.int64), np.zeros(3))
 
@@ -206,6 +215,7 @@ def procedural_object(seed: int, n_parts: int | None = None) -> trimesh.Trimesh:
 
     Raises:
         ValueError: if ``seed`` is not a non-negative integer or ``n_parts`` not an integer in [3, 16].
+        gen2sm._optional.MissingExtraError: trimesh is not installed (``pip install "gen2sm[render]"``).
 
     Example:
         >>> mesh = procedural_object(7)
@@ -222,50 +232,26 @@ def procedural_object(seed: int, n_parts: int | None = None) -> trimesh.Trimesh:
         n_parts = check_positive_int(n_parts, "n_parts")
         if not 3 <= n_parts <= 16:
             raise ValueError(f"n_parts must be in [3, 16] (fewer parts may be symmetric), got {n_parts}")
+    parts = _layout(rng, n_parts)
+    mesh = normalise_mesh(_coloured_mesh(parts))
+    mesh.metadata["name"] = f"procedural:{seed}"
+    return mesh
 
-    # Layout: draw every part's shape, size, orientation and position (coarse meshes for attachment).
-    kinds = ("box", "cylinder", "cone", "ellipsoid")
+
+#: the kinds of primitive a limb or knob can be
+_PART_KINDS = ("box", "cylinder", "cone", "ellipsoid")
+
+
+def _layout(rng: np.random.Generator, n_parts: int) -> list[dict[str, Any]]:
+    """Every part's shape, size, orientation, position, colour and pattern, drawn in order from ``rng``.
+
+    The first part is the body at the origin; each later one is attached to an earlier part
+    (:func:`_attached_part`). Each part's colour and pattern are drawn right after its shape.
+    """
     hue0 = rng.random()
-    parts = []
+    parts: list[dict[str, Any]] = []
     for i in range(n_parts):
-        if i == 0:  # the body
-            kind = ("box", "box", "cylinder", "ellipsoid")[int(rng.integers(4))]
-            if kind == "box":
-                dims = rng.uniform(0.3, 0.7, size=3)
-            elif kind == "cylinder":
-                dims = np.array([rng.uniform(0.15, 0.3), rng.uniform(0.4, 0.8)])
-            else:
-                dims = rng.uniform(0.18, 0.35, size=3)
-            rotation = _random_rotation(rng)
-            parts.append(dict(kind=kind, dims=dims, rotation=rotation, center=np.zeros(3)))
-        else:  # limbs and knobs attached at a random surface point of an earlier part, sticking out
-            kind = kinds[int(rng.integers(len(kinds)))]
-            if kind == "box":
-                dims = rng.uniform(0.12, 0.4, size=3)
-            elif kind == "cylinder":
-                dims = np.array([rng.uniform(0.05, 0.13), rng.uniform(0.3, 0.7)])
-            elif kind == "cone":
-                dims = np.array([rng.uniform(0.08, 0.18), rng.uniform(0.25, 0.55)])
-            else:
-                dims = rng.uniform(0.08, 0.22, size=3)
-            target = parts[int(rng.integers(i))]
-            coarse, _ = _part_geometry(target["kind"], target["dims"], 0.05)
-            anchor = coarse[int(rng.integers(len(coarse)))] @ target["rotation"].T + target["center"]
-            out = anchor - target["center"]
-            out /= max(float(np.linalg.norm(out)), 1e-9)
-            if kind in ("cylinder", "cone"):  # the axis points away from the parent, tilted
-                axis = out + 0.5 * rng.normal(size=3)
-                axis /= np.linalg.norm(axis)
-                rotation = _random_rotation(rng)
-                helper = rotation[:, 0] - (rotation[:, 0] @ axis) * axis
-                helper /= np.linalg.norm(helper)
-                rotation = np.stack([helper, np.cross(axis, helper), axis], axis=1)
-                center = anchor + axis * 0.35 * dims[1]
-            else:
-                rotation = _random_rotation(rng)
-                center = anchor + out * 0.3 * float(np.min(dims))
-            parts.append(dict(kind=kind, dims=dims, rotation=rotation, center=center))
-        part = parts[-1]
+        part = _body(rng) if i == 0 else _attached_part(rng, parts)
         hue = (hue0 + i * 0.618034) % 1.0
         colour = colorsys.hsv_to_rgb(hue, rng.uniform(0.55, 0.9), rng.uniform(0.65, 0.9))
         direction = rng.normal(size=3)
@@ -276,8 +262,63 @@ def procedural_object(seed: int, n_parts: int | None = None) -> trimesh.Trimesh:
             phase=rng.uniform(0.0, 2.0 * np.pi),
         )
         part.update(colour=colour, pattern=pattern)
+        parts.append(part)
+    return parts
 
-    # Scale of the final normalisation, from the coarse layout, to mesh at the final resolution.
+
+def _body(rng: np.random.Generator) -> dict[str, Any]:
+    """The body: a box, cylinder or ellipsoid at the origin, randomly oriented."""
+    kind = ("box", "box", "cylinder", "ellipsoid")[int(rng.integers(4))]
+    if kind == "box":
+        dims = rng.uniform(0.3, 0.7, size=3)
+    elif kind == "cylinder":
+        dims = np.array([rng.uniform(0.15, 0.3), rng.uniform(0.4, 0.8)])
+    else:
+        dims = rng.uniform(0.18, 0.35, size=3)
+    rotation = _random_rotation(rng)
+    return dict(kind=kind, dims=dims, rotation=rotation, center=np.zeros(3))
+
+
+def _attached_part(rng: np.random.Generator, parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """A limb or knob attached at a random surface point of an earlier part, sticking out of it.
+
+    The anchor is a vertex of the parent's coarse mesh (edges of 0.05); cylinders and cones point
+    their axis away from the parent (tilted), other parts are pushed out along the anchor direction.
+    """
+    kind = _PART_KINDS[int(rng.integers(len(_PART_KINDS)))]
+    if kind == "box":
+        dims = rng.uniform(0.12, 0.4, size=3)
+    elif kind == "cylinder":
+        dims = np.array([rng.uniform(0.05, 0.13), rng.uniform(0.3, 0.7)])
+    elif kind == "cone":
+        dims = np.array([rng.uniform(0.08, 0.18), rng.uniform(0.25, 0.55)])
+    else:
+        dims = rng.uniform(0.08, 0.22, size=3)
+    target = parts[int(rng.integers(len(parts)))]
+    coarse, _ = _part_geometry(target["kind"], target["dims"], 0.05)
+    anchor = coarse[int(rng.integers(len(coarse)))] @ target["rotation"].T + target["center"]
+    out = anchor - target["center"]
+    out /= max(float(np.linalg.norm(out)), 1e-9)
+    if kind in ("cylinder", "cone"):  # the axis points away from the parent, tilted
+        axis = out + 0.5 * rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        rotation = _random_rotation(rng)
+        helper = rotation[:, 0] - (rotation[:, 0] @ axis) * axis
+        helper /= np.linalg.norm(helper)
+        rotation = np.stack([helper, np.cross(axis, helper), axis], axis=1)
+        center = anchor + axis * 0.35 * dims[1]
+    else:
+        rotation = _random_rotation(rng)
+        center = anchor + out * 0.3 * float(np.min(dims))
+    return dict(kind=kind, dims=dims, rotation=rotation, center=center)
+
+
+def _coloured_mesh(parts: list[dict[str, Any]]) -> trimesh.Trimesh:
+    """The parts meshed with edges of about 0.03 of the final (normalised) size, with per-vertex colours.
+
+    The scale of the final normalisation is read from the coarse layout first, so that the mesh
+    resolution and the patterns are set in normalised units.
+    """
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for p in parts:
         v, _ = _part_geometry(p["kind"], p["dims"], 0.05)
@@ -299,15 +340,13 @@ def procedural_object(seed: int, n_parts: int | None = None) -> trimesh.Trimesh:
         faces.append(f + n)
         colours.append(np.concatenate([np.round(rgb * 255.0), np.full((len(w), 1), 255.0)], axis=1))
         n += len(w)
-    mesh = trimesh.Trimesh(
+    return _trimesh().Trimesh(
         vertices=np.concatenate(vertices),
         faces=np.concatenate(faces),
         vertex_colors=np.concatenate(colours).astype(np.uint8),
         process=False,
     )
-    mesh = normalise_mesh(mesh)
-    mesh.metadata["name"] = f"procedural:{seed}"
-    return mesh
+
 
 # --------------------------------------------------------------------------------------------------
 # Mesh loading, saving and normalisation
@@ -330,6 +369,7 @@ def normalise_mesh(mesh: MeshLike) -> MeshLike:
     Raises:
         ValueError: if ``mesh`` is not a Trimesh/Scene, is empty or has zero extent.
     """
+    trimesh = _trimesh()
     if not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
         raise ValueError(f"mesh must be a trimesh.Trimesh or trimesh.Scene, got {type(mesh).__name__}")
     bounds = mesh.bounds
@@ -352,13 +392,8 @@ _Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0,
 
 
 def _duck_path() -> Path:
-    try:
-        import pybullet_data
-    except ImportError as exc:
-        raise ValueError(
-            "the 'duck' mesh comes from pybullet's data files, but pybullet is not installed; "
-            "`pip install pybullet`, or pass the path of a mesh file"
-        ) from exc
+    pybullet_data = optional_import("pybullet_data", "the 'duck' mesh (pybullet's data files)",
+                                    hint="or pass the path of a mesh file")
     path = Path(pybullet_data.getDataPath()) / "duck.obj"
     if not path.is_file():
         raise ValueError("pybullet_data has no duck.obj; reinstall with `pip install pybullet`")
@@ -367,6 +402,7 @@ def _duck_path() -> Path:
 
 def _as_single(loaded: Any, source: str) -> MeshLike:
     """Trimesh if the loaded object holds one triangle mesh, else a Scene of its triangle meshes."""
+    trimesh = _trimesh()
     if isinstance(loaded, trimesh.Trimesh):
         mesh = loaded
     elif isinstance(loaded, trimesh.Scene):
@@ -411,7 +447,9 @@ def load_mesh(path_or_name: str | os.PathLike, up: str = "z") -> MeshLike:
 
     Raises:
         ValueError: unknown name or missing file (the message lists the names), unreadable file,
-            a file without triangles, a bad ``up``, or pybullet missing for ``"duck"``.
+            a file without triangles, a bad ``up``, or pybullet missing for ``"duck"``
+            (:class:`gen2sm._optional.MissingExtraError`, a ValueError that names the ``render``
+            extra, as it does when trimesh is missing).
     """
     if not isinstance(path_or_name, (str, os.PathLike)):
         raise ValueError(
@@ -439,7 +477,7 @@ def load_mesh(path_or_name: str | os.PathLike, up: str = "z") -> MeshLike:
                 "also works"
             )
     try:
-        loaded = trimesh.load(str(path))
+        loaded = _trimesh().load(str(path))
     except Exception as exc:  # trimesh raises many exception types on bad files
         raise ValueError(f"could not read mesh file {name!r}: {exc}") from exc
     mesh = _as_single(loaded, f"mesh file {name!r}")
@@ -465,6 +503,7 @@ def save_mesh(mesh: MeshLike, path: str | os.PathLike) -> None:
     Raises:
         ValueError: on another suffix, a non-mesh input or a missing folder.
     """
+    trimesh = _trimesh()
     if not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
         raise ValueError(f"mesh must be a trimesh.Trimesh or trimesh.Scene, got {type(mesh).__name__}")
     path = Path(path)

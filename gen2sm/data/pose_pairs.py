@@ -145,7 +145,7 @@ class PosePair:
 
 
 def e2vg_pair_indices(n: int, reference: int, max_pairs: int = 20, seed: int = 0) -> list[tuple[int, int]]:
-    """E2VG's query sampling (``official-code.md`` §8.4): ``(reference, query)`` index pairs.
+    """E2VG's query sampling, as in its official evaluation code: ``(reference, query)`` index pairs.
 
     All ``(j, i)`` with ``i ≠ j`` (row-major over ``i`` then ``j``) are shuffled with numpy's legacy
     ``RandomState(seed)``; walking the list, ``(reference, i)`` is kept when new, until ``max_pairs``.

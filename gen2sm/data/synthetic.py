@@ -36,8 +36,10 @@ background pixels are exactly ``(255, 255, 255)``: the mask is recoverable from 
 "pixel not white". The mask is the multisample coverage of each pixel (on where the object covers
 about half of it or more), so it agrees with the anti-aliased colours and with ``K``.
 
-pyrender is imported lazily, inside :class:`Renderer`, so importing this module is cheap and works
-without pyrender; ``PYOPENGL_PLATFORM`` defaults to ``egl`` (headless).
+pyrender and trimesh (the ``render`` extra, ``pip install "gen2sm[render]"``) are imported when
+first needed, inside :class:`Renderer` and the mesh functions, so importing this module is cheap and
+works without them (:class:`Render`, :func:`save_render` and :func:`read_render_meta` need neither);
+``PYOPENGL_PLATFORM`` defaults to ``egl`` (headless).
 
 The objects themselves (procedural meshes, mesh files, the object frame) are
 :mod:`gen2sm.data.meshes`; their public names are re-exported here.
@@ -58,16 +60,20 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
 
 from gen2sm._checks import check_elevation, check_positive_int  # noqa: E402
+from gen2sm._optional import optional_import  # noqa: E402
 from gen2sm.data.meshes import MESH_NAMES, MeshLike, load_mesh, normalise_mesh, procedural_object, save_mesh  # noqa: E402
 from gen2sm.geometry import camera_center, rotation_z, viewpoint_to_pose  # noqa: E402
+from gen2sm.images import META_KEY, read_render_meta  # noqa: E402  (the PNG metadata's one reader)
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = [
     "MESH_NAMES",
@@ -85,8 +91,6 @@ __all__ = [
 #: Largest value of any channel of an object pixel, so that object pixels are never pure white.
 MAX_OBJECT_VALUE = 250
 
-#: PNG text chunk that :func:`save_render` writes the render's metadata into.
-META_KEY = "gen2sm"
 
 # World-fixed lighting of the "lit" mode: ambient intensity (linear) and directional lights given as
 # (direction from the object towards the light, intensity). Light from above, a fill from the other
@@ -170,14 +174,12 @@ class Render:
 
 def _import_pyrender():
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    try:
-        import pyrender
-    except ImportError as exc:
-        raise ImportError(
-            "gen2sm.data.synthetic.Renderer needs pyrender (`pip install pyrender`) and an OpenGL "
-            "platform (headless: PYOPENGL_PLATFORM=egl with EGL/Mesa)"
-        ) from exc
-    return pyrender
+    return optional_import("pyrender", "gen2sm.data.synthetic.Renderer",
+                           hint="it also needs an OpenGL platform (headless: PYOPENGL_PLATFORM=egl with EGL/Mesa)")
+
+
+def _import_trimesh():
+    return optional_import("trimesh", "gen2sm.data.synthetic.Renderer")
 
 
 def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -244,7 +246,8 @@ class Renderer:
 
     Raises:
         ValueError: on a bad ``size``, ``fov``, ``lighting`` or mesh.
-        ImportError: if pyrender is not installed.
+        gen2sm._optional.MissingExtraError: an ImportError (and ValueError) naming the ``render``
+            extra when pyrender or trimesh is not installed.
 
     Example:
         >>> with Renderer("procedural:0", size=64, lighting="flat") as r:  # doctest: +SKIP
@@ -267,6 +270,7 @@ class Renderer:
             raise ValueError(f"fov must be in (0, 180) degrees, got {fov:g}")
         if lighting not in ("lit", "flat"):
             raise ValueError(f"lighting must be 'lit' or 'flat', got {lighting!r}")
+        trimesh = _import_trimesh()
         if isinstance(mesh, (str, os.PathLike)):
             mesh = load_mesh(mesh)
         elif not isinstance(mesh, (trimesh.Trimesh, trimesh.Scene)):
@@ -317,6 +321,7 @@ class Renderer:
 
     @staticmethod
     def _geometries(mesh: MeshLike) -> list[tuple[trimesh.Trimesh, np.ndarray]]:
+        trimesh = _import_trimesh()
         if isinstance(mesh, trimesh.Trimesh):
             return [(mesh, np.eye(4))] if len(mesh.faces) else []
         out = []
@@ -608,35 +613,3 @@ def save_render(render: Render, path: str | os.PathLike) -> None:
     info.add_text(META_KEY, json.dumps(render.meta))
     image = Image.fromarray(np.ascontiguousarray(render.image, dtype=np.uint8), mode="RGB")
     image.save(path, format="PNG", pnginfo=info)
-
-
-def read_render_meta(path: str | os.PathLike) -> dict[str, Any] | None:
-    """Read the metadata that :func:`save_render` wrote into a PNG.
-
-    Args:
-        path: a PNG file.
-
-    Returns:
-        The decoded JSON of the ``"gen2sm"`` text chunk (see :attr:`Render.meta`), or ``None`` if the
-        image has no such chunk.
-
-    Raises:
-        ValueError: if the file is missing or not a readable image, or the chunk is not valid JSON.
-    """
-    from PIL import Image, UnidentifiedImageError
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no such image file: {path.name!r}")
-    try:
-        with Image.open(path) as image:
-            image.load()
-            text = dict(getattr(image, "text", {}) or {})
-    except (OSError, UnidentifiedImageError) as exc:
-        raise ValueError(f"could not read image {path.name!r}: {exc}") from exc
-    if META_KEY not in text:
-        return None
-    try:
-        return json.loads(text[META_KEY])
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"the {META_KEY!r} text chunk of {path.name!r} is not valid JSON: {exc}") from exc

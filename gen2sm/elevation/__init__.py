@@ -8,6 +8,9 @@ matches wins). Chosen with the ``elevation=`` config group (``elevation=one2345`
 
 from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
 from gen2sm.elevation.given import GivenElevation
-from gen2sm.elevation.one2345 import One2345Elevation, hypothesis_poses, sampson_distance
+from gen2sm.elevation.one2345 import One2345Elevation, fundamental_matrix, hypothesis_poses, sampson_distance
 
-__all__ = ["ElevationEstimate", "ElevationEstimator", "GivenElevation", "One2345Elevation", "hypothesis_poses", "sampson_distance"]
+__all__ = [
+    "ElevationEstimate", "ElevationEstimator", "GivenElevation", "One2345Elevation", "fundamental_matrix", "hypothesis_poses",
+    "sampson_distance",
+]

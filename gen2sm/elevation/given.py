@@ -1,4 +1,4 @@
-"""``given``: the elevation the user knows (gen2sm's behaviour before elevation estimation)."""
+"""``given``: the elevation the user knows, passed on as it is (no estimation)."""
 
 from __future__ import annotations
 

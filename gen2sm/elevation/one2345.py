@@ -1,4 +1,4 @@
-r"""``one2345``: the One-2-3-45 elevation estimator (``official-code.md`` §3.2), written for gen2sm.
+r"""``one2345``: the One-2-3-45 elevation estimator (Liu et al., NeurIPS 2023), written for gen2sm.
 
 The idea: a novel-view model generates the image from four viewpoints a small known offset ``o``
 away — higher, lower, to the left and to the right. Where those four cameras sit relative to each
@@ -17,22 +17,25 @@ and the elevation with the smallest error wins, coarse then fine.
 The error of a pair is the confidence-weighted mean **Sampson distance** (the first-order
 reprojection error of the optimal two-view triangulation, in pixels) of its matches under the
 hypothesised fundamental matrix, each capped at ``max_error`` pixels so that a few wrong matches
-cannot dominate; the official code triangulates view pairs and reprojects into the other views,
-which measures the same consistency with the third view added. A pair of cameras on one meridian
-(the higher and the lower view) is the same rigid configuration at every elevation and carries no
-signal; the other pairs do. The camera distance does not matter (a common scale of the scene and
-the translations leaves every reprojection unchanged); the intrinsics do: a generated view's
-``meta["K"]`` when the backbone reports one (the oracle does), else a pinhole camera with focal
-length ``focal × size`` and the principal point at the centre (Zero123's 49.1° field of view:
-``focal = 280/256``, which One-2-3-45 assumes).
+cannot dominate; a pair whose hypothesised geometry is degenerate (no baseline, or matches that fix
+no translation) scores every match at the cap, never as a perfect fit. The epipolar geometry is
+kornia's (:mod:`kornia.geometry.epipolar`). The official code triangulates view pairs and reprojects
+into the other views, which measures the same consistency with the third view added. A pair of
+cameras on one meridian (the higher and the lower view, and the image with either) is the same rigid
+configuration at every elevation and carries no signal; the other pairs do. The camera distance does
+not matter (a common scale of the scene and the translations leaves every reprojection unchanged);
+the intrinsics do: a generated view's ``meta["K"]`` when the backbone reports one (the oracle does),
+else a pinhole camera with focal length ``focal × size`` and the principal point at the centre
+(Zero123's 49.1° field of view: ``focal = 280/256``, which One-2-3-45 assumes).
 
 Differences from the official code (stated, not hidden): matches come from a :mod:`gen2sm.matching`
 plugin (SIFT by default; LoFTR from a local file as One-2-3-45 uses); the error is the capped
 Sampson distance above, with each pair's translation direction fitted to its matches (only the
 hypothesised rotations are trusted, ``translation="free"``); the image itself is matched too, as a
-fifth view at the hypothesised elevation (``use_image``); the searched range and steps are options (official: polar 11..81 by 10,
-then ±10 by 1, i.e. elevations 0..89); a repeat is dropped when some pair has fewer than
-``min_matches`` matches (official: none); if no repeat is usable the estimate is ``fallback``
+fifth view at the hypothesised elevation (``use_image``); the searched range and steps are options
+(official: polar 11..81 by 10, then ±10 by 1, i.e. elevations 0..89); a pair of views with fewer
+than ``min_matches`` matches is left out, and a repeat with fewer than ``min_pairs`` informative
+pairs left is dropped (official: none); if no repeat is usable the estimate is ``fallback``
 degrees (official: 45°) and ``details["fallback"]`` is true. Official generation settings: DDIM
 "75" steps, guidance 3, η = 1, 10 repeats on GSO, 5 on NAVI, 8 for custom images.
 """
@@ -47,6 +50,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from kornia.geometry.epipolar import (
+    cross_product_matrix,
+    essential_from_Rt,
+    fundamental_from_essential,
+    sampson_epipolar_distance,
+)
 from tqdm.auto import tqdm
 
 from gen2sm import geometry
@@ -59,7 +68,7 @@ __all__ = ["One2345Elevation", "hypothesis_poses", "sampson_distance", "fundamen
 
 #: the four generated views, as multiples of the offset: (elevation, azimuth) deltas from the image
 OFFSETS = ((1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
-#: view pairs whose relative rotation is the same at every elevation (the two views on the image's meridian)
+#: view pairs whose relative rotation is the same at every elevation (the higher view, the lower view and the image, on one meridian)
 UNINFORMATIVE = ((0, 1), (0, 4), (1, 4))
 #: Zero123's focal length as a fraction of the image side (f = 280 px at 256 px: a 49.1° field of view)
 ZERO123_FOCAL = 280.0 / 256.0
@@ -81,30 +90,106 @@ def hypothesis_poses(elevation: float, offset: float = 10.0, include_image: bool
     return geometry.viewpoint_to_pose(torch.tensor(el, dtype=torch.float64), torch.tensor(az, dtype=torch.float64)).numpy()
 
 
-def _skew(t: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+#: two camera centres closer than this (relative to their distance from the origin, at least 1) are the same
+_SAME_CENTRE = 1e-9
+
+
+def _camera_centre(P: np.ndarray) -> np.ndarray:
+    """The centre ``-Rᵀ t`` of a world-to-camera pose ``(3, 4)`` or ``(4, 4)``."""
+    return -P[:3, :3].T @ P[:3, 3]
+
+
+def _same_centre(P0: np.ndarray, P1: np.ndarray) -> bool:
+    """Whether two world-to-camera poses share their centre (no baseline: no epipolar geometry)."""
+    C0, C1 = _camera_centre(P0), _camera_centre(P1)
+    scale = max(1.0, float(np.linalg.norm(C0)), float(np.linalg.norm(C1)))
+    return bool(np.linalg.norm(C1 - C0) <= _SAME_CENTRE * scale)
+
+
+def _fundamental_from_essential(E: torch.Tensor, K0: np.ndarray, K1: np.ndarray) -> np.ndarray:
+    """``(*, 3, 3)`` float64 ``K1⁻ᵀ E K0⁻¹`` of essential matrices ``(*, 3, 3)`` (kornia's ``fundamental_from_essential``).
+
+    Raises:
+        ValueError: ``K0`` or ``K1`` is singular.
+    """
+    lead = E.shape[:-2]
+    K0t, K1t = (torch.as_tensor(np.asarray(K, dtype=np.float64)).expand(*lead, 3, 3) for K in (K0, K1))
+    F = fundamental_from_essential(E.double(), K0t, K1t).numpy()
+    if not np.isfinite(F).all():
+        raise ValueError(
+            f"the intrinsics must be invertible (3, 3) matrices, got K0={np.asarray(K0).tolist()} and K1={np.asarray(K1).tolist()}"
+        )
+    return F
 
 
 def fundamental_matrix(K0: np.ndarray, K1: np.ndarray, P0: np.ndarray, P1: np.ndarray) -> np.ndarray:
-    """``F`` with ``x1ᵀ F x0 = 0`` for pixels ``x0`` of camera 0 and ``x1`` of camera 1 (homogeneous).
+    r"""``(3, 3)`` float64 ``F`` with :math:`x_1^\top F x_0 = 0` for pixels ``x0`` of camera 0 and ``x1`` of camera 1.
+
+    :math:`F = K_1^{-\top} [t]_\times R K_0^{-1}` for the motion ``(R, t)`` from camera 0 to camera 1
+    (kornia's ``essential_from_Rt`` and ``fundamental_from_essential``); pixels are homogeneous
+    ``(x, y, 1)``.
 
     Args:
         K0, K1: ``(3, 3)`` pixel intrinsics.
         P0, P1: ``(4, 4)`` or ``(3, 4)`` OpenCV world-to-camera poses.
+
+    Raises:
+        ValueError: the two cameras have the same centre (no baseline, so no epipolar geometry: ``F``
+            would be zero and every match would fit it), or an intrinsics matrix is singular.
+
+    Example:
+        >>> K = np.array([[280.0, 0, 128], [0, 280.0, 128], [0, 0, 1]])
+        >>> P = hypothesis_poses(30.0)
+        >>> fundamental_matrix(K, K, P[0], P[2]).shape
+        (3, 3)
     """
-    R = P1[:3, :3] @ P0[:3, :3].T
-    t = P1[:3, 3] - R @ P0[:3, 3]
-    return np.linalg.inv(K1).T @ _skew(t) @ R @ np.linalg.inv(K0)
+    P0, P1 = (np.asarray(P, dtype=np.float64) for P in (P0, P1))
+    if _same_centre(P0, P1):
+        raise ValueError(
+            f"the two cameras have the same centre {_camera_centre(P0).round(9).tolist()}: with no baseline no epipolar "
+            "geometry relates their pixels (F would be zero); pass two cameras at different positions"
+        )
+    R0, t0, R1, t1 = (torch.from_numpy(np.ascontiguousarray(a)) for a in (P0[:3, :3], P0[:3, 3:4], P1[:3, :3], P1[:3, 3:4]))
+    return _fundamental_from_essential(essential_from_Rt(R0, t0, R1, t1), K0, K1)
+
+
+def sampson_distance(F: np.ndarray, points0: np.ndarray, points1: np.ndarray) -> np.ndarray:
+    r"""Sampson distances in pixels of matches ``points0[k] ↔ points1[k]`` under ``F`` (:func:`fundamental_matrix`).
+
+    The first-order approximation of the distance to the closest pair of points that satisfy the
+    epipolar constraint exactly, :math:`|x_1^\top F x_0| / \sqrt{(Fx_0)_1^2 + (Fx_0)_2^2 + (F^\top x_1)_1^2 + (F^\top x_1)_2^2}`
+    (kornia's ``sampson_epipolar_distance``, ``squared=False``); it does not depend on the scale of ``F``.
+
+    Args:
+        F: ``(3, 3)`` fundamental matrix, or ``(H, 3, 3)`` matrices that all score the same matches.
+        points0: ``(K, 2)`` pixels ``(x, y)`` of camera 0.
+        points1: ``(K, 2)`` pixels of camera 1.
+
+    Returns:
+        ``(K,)`` float64 distances, or ``(H, K)`` for ``H`` matrices; ``inf`` for a match whose two
+        epipolar lines both vanish, as under a zero ``F``.
+    """
+    Ft = torch.as_tensor(np.asarray(F, dtype=np.float64))
+    x0, x1 = (torch.as_tensor(np.asarray(p, dtype=np.float64).reshape(-1, 2)) for p in (points0, points1))
+    if Ft.ndim == 3:
+        x0, x1 = x0[None], x1[None]
+    return sampson_epipolar_distance(x0, x1, Ft, squared=False).numpy()
 
 
 def _free_translation_F(K0: np.ndarray, K1: np.ndarray, R: np.ndarray, m: Matches, cap: float,
-                        max_hypotheses: int = 256) -> np.ndarray:
-    """The fundamental matrix with rotation ``R`` and the translation direction that best explains the matches.
+                        max_hypotheses: int = 256) -> np.ndarray | None:
+    r"""The fundamental matrix with rotation ``R`` and the translation direction that best explains the matches.
 
-    With ``R`` fixed the epipolar constraint ``x̂1ᵀ [t]× R x̂0 = 0`` is linear in ``t``:
-    ``t · a = 0`` with ``a = R x̂0 × x̂1``, so two matches give ``t = a_i × a_j``. Every pair of matches
-    (or a fixed sample of ``max_hypotheses`` pairs, always the same for the same matches) is tried
-    and the ``t`` with the smallest capped Sampson error wins (a RANSAC with a robust score).
+    With ``R`` fixed the epipolar constraint :math:`\hat x_1^\top [t]_\times R \hat x_0 = 0` is linear
+    in ``t``: :math:`t \cdot a = 0` with :math:`a = R \hat x_0 \times \hat x_1` (normalised camera
+    coordinates), so two matches give :math:`t = a_i \times a_j`. Every pair of matches (or a fixed
+    sample of ``max_hypotheses`` pairs, always the same for the same matches) is tried and the ``t``
+    with the smallest sum of Sampson distances capped at ``cap`` wins (a RANSAC with a robust score).
+
+    Returns:
+        ``(3, 3)`` float64 ``F`` (:func:`fundamental_matrix`'s convention), or ``None`` when the
+        matches fix no translation direction: fewer than two matches, or all their constraints
+        parallel (e.g. repeated matches, or matches a pure rotation explains).
     """
     Ki0, Ki1 = np.linalg.inv(K0), np.linalg.inv(K1)
     x0 = np.concatenate([m.points0, np.ones((len(m), 1))], 1) @ Ki0.T
@@ -118,34 +203,11 @@ def _free_translation_F(K0: np.ndarray, K1: np.ndarray, R: np.ndarray, m: Matche
     norms = np.linalg.norm(ts, axis=1)
     ts = ts[norms > 1e-12] / norms[norms > 1e-12, None]
     if not len(ts):
-        return fundamental_matrix(K0, K1, np.eye(4), np.eye(4))
-    # Sampson distance of every match under every hypothesis, vectorised: F_h = Ki1ᵀ [t_h]× R Ki0
-    skews = np.zeros((len(ts), 3, 3))
-    skews[:, 0, 1], skews[:, 0, 2], skews[:, 1, 2] = -ts[:, 2], ts[:, 1], -ts[:, 0]
-    skews[:, 1, 0], skews[:, 2, 0], skews[:, 2, 1] = ts[:, 2], -ts[:, 1], ts[:, 0]
-    Fs = Ki1.T[None] @ skews @ (R @ Ki0)[None]
-    h0 = np.concatenate([m.points0, np.ones((len(m), 1))], 1)
-    h1 = np.concatenate([m.points1, np.ones((len(m), 1))], 1)
-    Fx0 = np.einsum("hab,kb->hka", Fs, h0)
-    Ftx1 = np.einsum("hba,kb->hka", Fs, h1)
-    num = np.abs(np.einsum("kb,hkb->hk", h1, Fx0))
-    den = np.sqrt(Fx0[..., 0] ** 2 + Fx0[..., 1] ** 2 + Ftx1[..., 0] ** 2 + Ftx1[..., 1] ** 2)
-    cost = np.minimum(num / np.maximum(den, 1e-12), cap).sum(1)
+        return None
+    E = cross_product_matrix(torch.from_numpy(ts)) @ torch.as_tensor(np.asarray(R, dtype=np.float64))
+    Fs = _fundamental_from_essential(E, K0, K1)
+    cost = np.minimum(sampson_distance(Fs, m.points0, m.points1), cap).sum(1)
     return Fs[int(np.argmin(cost))]
-
-
-def sampson_distance(F: np.ndarray, points0: np.ndarray, points1: np.ndarray) -> np.ndarray:
-    """``(K,)`` Sampson distances in pixels of matches ``(K, 2)`` under ``F`` (:func:`fundamental_matrix`).
-
-    The first-order approximation of the distance to the closest pair of points that satisfy the
-    epipolar constraint exactly: :math:`|x_1^\\top F x_0| / \\sqrt{(Fx_0)_1^2 + (Fx_0)_2^2 + (F^\\top x_1)_1^2 + (F^\\top x_1)_2^2}`.
-    """
-    x0 = np.concatenate([points0, np.ones((len(points0), 1))], 1)
-    x1 = np.concatenate([points1, np.ones((len(points1), 1))], 1)
-    Fx0, Ftx1 = x0 @ F.T, x1 @ F
-    num = np.abs(np.sum(x1 * Fx0, axis=1))
-    den = np.sqrt(Fx0[:, 0] ** 2 + Fx0[:, 1] ** 2 + Ftx1[:, 0] ** 2 + Ftx1[:, 1] ** 2)
-    return num / np.maximum(den, 1e-12)
 
 
 class One2345Elevation(ElevationEstimator):
@@ -170,8 +232,9 @@ class One2345Elevation(ElevationEstimator):
         max_error: each match's Sampson distance is capped at this many pixels (of a 256-px image;
             scaled with the image size).
         min_matches: a pair of views is used only with at least this many matches.
-        min_pairs: a repeat is used only if at least this many of its informative pairs (all but the
-            higher/lower pair, module docstring) are.
+        min_pairs: a repeat is used only if at least this many of its informative pairs are (all but
+            the pairs among the higher view, the lower view and the image, which share a meridian:
+            module docstring).
         fallback: the elevation returned when no repeat is usable (official 45).
         prior_elevation: the condition elevation passed to backbones that need one to generate
             (Stable Zero123's ``relative+condition_elevation`` signature); others ignore it.
@@ -181,8 +244,7 @@ class One2345Elevation(ElevationEstimator):
             the object's origin, so hypothesised centres can be off); ``"hypothesis"``: the
             hypothesised poses as they are.
         use_image: also match the image itself, hypothesised at ``(elevation, 0)`` with its
-            looked-at intrinsics (``View.image_K``), against the four views (not in the official code;
-            on the oracle it lowered the median error of development images from 2.2° to 1.9°).
+            looked-at intrinsics (``View.image_K``), against the four views (not in the official code).
         pair_weight: ``"equal"`` (each pair's mean error counts once) or ``"matches"`` (× its match count).
 
     Raises:
@@ -294,17 +356,32 @@ class One2345Elevation(ElevationEstimator):
 
     # -- the error of an elevation -----------------------------------------------------------------
     def error(self, elevation: float, matches: dict[tuple[int, int], Matches], Ks: Sequence[np.ndarray], size: int) -> float:
-        """Summed capped Sampson error (pixels) of one repeat's matches if the image is at ``elevation``."""
+        """Summed capped Sampson error (pixels) of one repeat's matches if the image is at ``elevation``.
+
+        Each pair ``(i, j)`` adds the confidence-weighted mean of its matches' Sampson distances, each
+        capped at ``max_error × size / 256`` (× its match count with ``pair_weight="matches"``). A pair
+        whose hypothesised geometry is degenerate scores every match at the cap (uninformative, never
+        perfect): with ``translation="hypothesis"`` two cameras at the same centre (e.g. the left and
+        right views at elevation ±90°), with ``"free"`` matches that fix no translation direction
+        (:func:`_free_translation_F`).
+
+        Args:
+            elevation: the hypothesised elevation of the image, degrees.
+            matches: the matches of view pairs ``(i, j)`` (:meth:`match_views`); empty pairs add nothing.
+            Ks: ``(3, 3)`` intrinsics of every view (four, or five with the image itself last).
+            size: side of the views in pixels.
+        """
         P = hypothesis_poses(elevation, self.offset, include_image=len(Ks) > len(OFFSETS))
         cap = self.max_error * size / 256.0
         total = 0.0
         for (i, j), m in matches.items():
             if not len(m):
                 continue
-            F = fundamental_matrix(Ks[i], Ks[j], P[i], P[j])
             if self.translation == "free":
                 F = _free_translation_F(Ks[i], Ks[j], P[j][:3, :3] @ P[i][:3, :3].T, m, cap)
-            d = np.minimum(sampson_distance(F, m.points0, m.points1), cap)
+            else:
+                F = None if _same_centre(P[i], P[j]) else fundamental_matrix(Ks[i], Ks[j], P[i], P[j])
+            d = np.full(len(m), cap) if F is None else np.minimum(sampson_distance(F, m.points0, m.points1), cap)
             w = np.maximum(m.confidence, 1e-6)
             total += float(np.sum(w * d) / np.sum(w)) * (len(m) if self.pair_weight == "matches" else 1.0)
         return total

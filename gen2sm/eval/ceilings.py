@@ -22,104 +22,25 @@ with :math:`\omega` the azimuth rotations of the wrong candidates (45…315°):
   no intrinsics, the object's pixels found from the image), so it also pays for the framing that a
   Zero123 delta does not carry.
 
-Cameras: every prepared view is the render's camera turned to look at the object (the look-at warp,
-:func:`gen2sm.images.look_at_homography`), at the model size; a candidate rotated by ``ω`` is the true
-target camera rotated about the world's z axis by ``ω``. Depth is carried through the warp exactly
-(each model pixel's ray is the warped ray of an original pixel; its depth is read at the nearest one).
+Views are :class:`gen2sm.data.view_bank.PreparedView` s (:func:`gen2sm.data.view_bank.render_prepared`:
+the render's camera turned to look at the object, at the model size, with its depth); a candidate
+rotated by ``ω`` is the true target camera rotated about the world's z axis by ``ω``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-from tqdm.auto import tqdm
 
+from gen2sm.data.view_bank import PreparedView
 from gen2sm.eval.diagnose import DEFAULT_ROTATIONS, bank_sensitivity, ordered_pairs
 
-__all__ = ["PreparedView", "PREDICTORS", "prepare_view", "render_prepared", "predict_x0", "ceilings", "rank1_rate",
-           "pairs_of", "model_sensitivity"]
+__all__ = ["PREDICTORS", "predict_x0", "ceilings", "rank1_rate", "pairs_of", "model_sensitivity"]
 
 #: the non-learned predictors (module docstring); ``splat_pred`` and ``camera_splat`` need a depth network
 PREDICTORS = ("copy", "sphere", "plane", "splat", "splat_pred", "camera_splat")
-
-
-@dataclasses.dataclass
-class PreparedView:
-    """A render prepared like a model input, with its depth and looked-at camera.
-
-    Attributes:
-        image: ``(3, S, S)`` float32 in [0, 1] (the score framing at the model size).
-        mask: ``(S, S)`` bool object mask.
-        depth: ``(S, S)`` float32 depth in the looked-at camera, 0 off the object.
-        K: ``(3, 3)`` float64 intrinsics of the looked-at camera at ``S`` pixels (pixel centres at integers).
-        pose: ``(4, 4)`` float64 world-to-camera pose of the looked-at camera (OpenCV).
-        elevation, azimuth: the looked-at viewpoint, degrees.
-        object: the object's name.
-    """
-
-    image: torch.Tensor
-    mask: torch.Tensor
-    depth: torch.Tensor
-    K: torch.Tensor
-    pose: torch.Tensor
-    elevation: float
-    azimuth: float
-    object: str
-
-
-def prepare_view(render, size: int = 32, margin: float = 0.05) -> PreparedView:
-    """A :class:`PreparedView` of a render (:class:`gen2sm.data.synthetic.Render` with ``depth``)."""
-    from gen2sm.images import load_view, look_at_homography
-    from gen2sm.training.data import model_size
-
-    if render.depth is None:
-        raise ValueError("the render has no depth; render it with gen2sm.data.synthetic.Renderer")
-    view = load_view(render, margin=margin)
-    image = model_size(view.image, size)
-    mask = F.interpolate(view.mask[None, None].float(), size=(size, size), mode="area")[0, 0] > 0.5
-    K = np.asarray(render.K, dtype=np.float64)
-    H, K_new, rect, _, side = look_at_homography(render.mask, K, margin=margin)
-    scale = size / side
-    c = (np.arange(size) + 0.5) / scale - 0.5  # model pixel centres in warp coordinates
-    gx, gy = np.meshgrid(c, c)
-    warp_pts = np.stack([gx, gy, np.ones_like(gx)], -1).reshape(-1, 3)
-    raw = warp_pts @ np.linalg.inv(H).T
-    u, v = raw[:, 0] / raw[:, 2], raw[:, 1] / raw[:, 2]
-    h, w = render.depth.shape
-    ui, vi = np.clip(np.round(u).astype(int), 0, w - 1), np.clip(np.round(v).astype(int), 0, h - 1)
-    z_raw = render.depth[vi, ui].astype(np.float64)
-    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T  # (P, 3), z = 1
-    points = rays * z_raw[:, None] @ rect.numpy().T  # looked-at camera coordinates
-    depth = np.where(z_raw > 0, points[:, 2], 0.0).reshape(size, size).astype(np.float32)
-    depth = np.where(mask.numpy(), depth, 0.0).astype(np.float32)
-    K_s = np.array([[K_new[0, 0] * scale, 0.0, (K_new[0, 2] + 0.5) * scale - 0.5],
-                    [0.0, K_new[1, 1] * scale, (K_new[1, 2] + 0.5) * scale - 0.5], [0.0, 0.0, 1.0]])
-    pose = np.eye(4)
-    pose[:3, :3] = rect.numpy() @ render.pose[:3, :3]
-    pose[:3, 3] = rect.numpy() @ render.pose[:3, 3]
-    la = view.meta["looked_at_viewpoint"]
-    return PreparedView(image.float(), mask, torch.from_numpy(depth), torch.from_numpy(K_s), torch.from_numpy(pose),
-                        float(la["elevation"]), float(la["azimuth"]), str(render.object_name))
-
-
-def render_prepared(
-    objects: Sequence[str], views: int, seed: int = 123, size: int = 32, render_size: int = 128, progress: bool = False
-) -> list[PreparedView]:
-    """``views`` prepared views of each object, at the viewpoints :func:`gen2sm.training.data.render_view_bank` draws."""
-    from gen2sm.data.synthetic import Renderer, load_mesh
-    from gen2sm.training.data import ELEVATION_RANGE, sample_viewpoints
-
-    out = []
-    for i, name in enumerate(tqdm(list(objects), desc="render", disable=not progress)):
-        rng = np.random.default_rng(seed * 1_000_003 + i)
-        with Renderer(load_mesh(name), size=render_size) as renderer:
-            for el, az in sample_viewpoints(views, rng, ELEVATION_RANGE):
-                out.append(prepare_view(renderer.render(float(el), float(az)), size))
-    return out
 
 
 def _rotated_pose(pose: torch.Tensor, omega_deg: float) -> torch.Tensor:

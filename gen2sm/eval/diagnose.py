@@ -11,7 +11,7 @@ the relative drop of the mean ε-MSE at the true pose against the mean over rota
 pose-blind model; 1 if the true pose is predicted perfectly). The **rank-1 rate** is the fraction of
 pairs whose true delta has the lowest MSE among the eight azimuths (chance 1/8). A pose-blind model
 trained on the loss alone can look fine (low loss, good colours); this gap is what training of
-gen2sm's own model is judged by (issue 4).
+gen2sm's own model is judged by (:mod:`gen2sm.training.curriculum` diagnoses it as training goes).
 """
 
 from __future__ import annotations
@@ -150,7 +150,7 @@ def pose_sensitivity(
 
 
 def bank_pairs(bank, n_pairs: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """``n_pairs`` fixed random (condition, target) row pairs of a :class:`~gen2sm.training.data.ViewBank`."""
+    """``n_pairs`` fixed random (condition, target) row pairs of a :class:`~gen2sm.data.view_bank.ViewBank`."""
     rng = np.random.default_rng(seed)
     obj = bank.object_index.numpy()
     cond, tgt = [], []
@@ -205,7 +205,7 @@ def diagnose_objects(
     Raises:
         ValueError: no objects, or fewer than two views.
     """
-    from gen2sm.training.data import render_view_bank
+    from gen2sm.data.view_bank import render_view_bank
 
     if not objects or int(views) < 2:
         raise ValueError(f"need at least one object and two views per object, got {len(objects)} objects and {views} views")
@@ -216,7 +216,7 @@ def diagnose_objects(
 
 def bank_sensitivity(backbone: NovelViewBackbone, bank, condition_rows: torch.Tensor, target_rows: torch.Tensor,
                      **kwargs) -> PoseSensitivity:
-    """:func:`pose_sensitivity` on row pairs of a :class:`~gen2sm.training.data.ViewBank` (true deltas from the bank).
+    """:func:`pose_sensitivity` on row pairs of a :class:`~gen2sm.data.view_bank.ViewBank` (true deltas from the bank).
 
     Args:
         backbone: the model.

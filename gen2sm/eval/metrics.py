@@ -1,6 +1,6 @@
 r"""Pose-estimation metrics in the layout of the paper's tables.
 
-The paper (and the official evaluator, ``official-code.md`` §7) reports the **rotation accuracy** at a
+The paper (and its official evaluation code) reports the **rotation accuracy** at a
 threshold — the fraction of pairs whose rotation error (:func:`gen2sm.geometry.rotation_error`, the
 geodesic angle of :math:`R_{gt}^\top R_{pred}`) is *strictly* below it — computed **per object and then
 averaged over objects** (every object counts the same, whatever its number of pairs). Table 2 splits
@@ -18,6 +18,10 @@ the pairs by their viewpoint change δ (the angle of the ground-truth relative r
 * ``elevation_median`` / ``elevation_mean`` — of the absolute elevation errors, when given.
 
 Bins with no pair report ``pairs = 0`` and ``None`` for the rest (never a NaN in a JSON file).
+
+:func:`random_azimuth_errors` gives what a model-free guess scores on one pair: the rotation errors
+of the query at its true elevation and evenly spaced azimuths (the random-azimuth baseline of the
+demo and the benchmarks).
 """
 
 from __future__ import annotations
@@ -26,9 +30,11 @@ import statistics
 from collections.abc import Sequence
 from typing import Any
 
+import torch
+
 from gen2sm import geometry
 
-__all__ = ["THRESHOLDS", "CHANGE_BINS", "CHANGE_AT_LEAST", "pose_metrics"]
+__all__ = ["THRESHOLDS", "CHANGE_BINS", "CHANGE_AT_LEAST", "pose_metrics", "random_azimuth_errors"]
 
 #: accuracy thresholds (degrees) of the paper's tables
 THRESHOLDS = (5.0, 10.0, 15.0, 30.0)
@@ -130,3 +136,40 @@ def pose_metrics(
         out["elevation_median"] = statistics.median(known) if known else None
         out["elevation_mean"] = statistics.fmean(known) if known else None
     return out
+
+
+def random_azimuth_errors(
+    reference_elevation: float,
+    query_elevation: float,
+    truth: torch.Tensor,
+    n_azimuths: int = 720,
+    reference_rect: torch.Tensor | None = None,
+    query_rect: torch.Tensor | None = None,
+    upright: str = "looked_at",
+) -> torch.Tensor:
+    """Rotation errors of guessing the query at its elevation and each of ``n_azimuths`` even azimuths.
+
+    The guesses are read into rotations as the estimator reads a viewpoint
+    (:func:`gen2sm.geometry.relative_rotation` with the views' look-at rotations and ``upright``), at
+    the azimuths ``360 k / n_azimuths`` relative to the reference, and compared with ``truth``.
+
+    Args:
+        reference_elevation, query_elevation: degrees (the query's true one).
+        truth: ``(3, 3)`` ground-truth reference-camera → query-camera rotation.
+        n_azimuths: how many evenly spaced azimuths.
+        reference_rect, query_rect: the views' look-at rotations ``(3, 3)`` (identity if ``None``).
+        upright: ``"looked_at"`` or ``"image"`` (:func:`gen2sm.geometry.camera_rotation`).
+
+    Returns:
+        ``(n_azimuths,)`` float64 rotation errors, degrees; e.g. the fraction under 30° is the chance
+        that a uniformly random azimuth lands within 30°.
+
+    Example:
+        >>> truth = geometry.relative_rotation(0.0, 0.0, 100.0)  # on the equator, 100° round
+        >>> round(float(random_azimuth_errors(0.0, 0.0, truth, n_azimuths=4)[1]), 6)  # the guess at 90°
+        10.0
+    """
+    az = torch.arange(n_azimuths, dtype=torch.float64) * (360.0 / n_azimuths)
+    R = geometry.relative_rotation(torch.full_like(az, reference_elevation), torch.full_like(az, query_elevation), az,
+                                   reference_rect, query_rect, upright=upright)
+    return geometry.rotation_error(R, truth.expand(n_azimuths, 3, 3))

@@ -4,7 +4,9 @@ A results file has JSON lines: an optional header ``{"kind": "header", "name": .
 "model": ...}`` and one ``{"kind": "pair", ...}`` line per evaluated pair with at least ``object``
 and ``rotation_error`` (degrees), and where known ``viewpoint_change`` (δ, degrees),
 ``elevation_error``, ``reference`` and ``query`` (image files) and ``estimate``. A pair appearing
-twice (same object, reference and query index) counts once, the last line winning.
+twice (same object, reference and query index) counts once, the last line winning. An unfinished
+last line (a run killed mid-write) is skipped with a warning, as ``gen2sm eval`` skips it to resume
+(:mod:`gen2sm.eval.results`).
 
 :func:`write_report` writes, for one row per results file (named by the header's ``name``, else the
 file's stem):
@@ -23,11 +25,13 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from gen2sm.eval.metrics import pose_metrics
+from gen2sm.eval.results import read_result_lines
 
 __all__ = ["read_results", "write_report"]
 
@@ -35,22 +39,21 @@ __all__ = ["read_results", "write_report"]
 def read_results(path: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """``(header, pairs)`` of a results file (module docstring); duplicates keep their last line.
 
+    The file is read as ``gen2sm eval`` reads it to resume (:func:`gen2sm.eval.results.read_result_lines`):
+    an unfinished last line, cut by a crash, is left out with a warning.
+
     Raises:
-        ValueError: a missing file, a line that is not JSON, a pair without ``object`` or
-            ``rotation_error``, or a file with no pair.
+        ValueError: a missing file, a line that is not a JSON object (other than an unfinished last
+            one), a pair without ``object`` or ``rotation_error``, or a file with no pair.
     """
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"results file {p} does not exist")
+    found = read_result_lines(p)
+    if found.unfinished is not None:
+        warnings.warn(f"{p}:{found.unfinished}: skipped an unfinished last line (a run cut mid-write); "
+                      "rerun the same gen2sm eval command to complete the file", stacklevel=2)
     header: dict[str, Any] = {}
     pairs: dict[tuple, dict[str, Any]] = {}
-    for n, line in enumerate(p.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{p}:{n}: not a JSON line ({exc.msg})") from exc
+    for n, row in found.rows:
         if row.get("kind") == "header":
             header = row
             continue

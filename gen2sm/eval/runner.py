@@ -21,28 +21,33 @@ dataset's pair order, and removes the shards.
 
 **Resuming**: a rerun with the same command reads ``OUT`` and the shards, skips every pair already
 there (a pair is its object, reference index and query index), and never writes one twice — after a
-crash, Ctrl-C or SIGKILL at most the pair in flight is lost and redone. A rerun whose configuration or
-settings differ from the header of an existing ``OUT`` (or shard) is refused: its results would mix
-two estimators.
+crash, Ctrl-C or SIGKILL at most the pair in flight is lost and redone (its unfinished last line is
+left out, as :mod:`gen2sm.eval.results` reads every results file, and cut before appending). A rerun
+whose configuration or settings differ from the header of an existing ``OUT`` (or shard) is refused:
+its results would mix two estimators.
 
 **The oracle** (``backbone=oracle``, test-only) renders a known mesh: when its ``backbone.mesh`` is
 left unset, each object's mesh is taken from the dataset (the folder format's ``"object"``, which
-:func:`gen2sm.data.folder.render_folder_dataset` writes).
+:func:`gen2sm.data.folder.render_folder_dataset` writes). The true viewpoints it conditions on come
+from the dataset's poses where the frame is z-up (:func:`gen2sm.data.datasets.load_pair_view`), so the
+images need not carry gen2sm's PNG metadata.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import statistics
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gen2sm.data.pose_pairs import PosePair
+from gen2sm.eval.results import read_result_lines
 
 __all__ = ["RESULTS_VERSION", "run_eval", "read_pairs", "pair_key", "results_header"]
 
@@ -94,20 +99,11 @@ def results_header(cfg: Any, settings: dict[str, Any], dataset: str, name: str, 
 
 
 def _read_lines(path: Path) -> tuple[dict[str, Any] | None, list[dict[str, Any]]]:
-    """Header and pair lines of a results file or shard; a torn last line (a kill mid-write) is dropped."""
+    """Header and pair lines of a results file or shard, if it exists (an unfinished last line is left out)."""
     header, rows = None, []
     if not path.is_file():
         return header, rows
-    lines = path.read_text().splitlines()
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            if n == len(lines):
-                break  # the line being written when the process died
-            raise ValueError(f"{path}:{n}: not a JSON line ({exc.msg}); is this a gen2sm results file?") from exc
+    for _, row in read_result_lines(path).rows:
         if row.get("kind") == "header":
             header = row
         elif row.get("kind") == "pair":
@@ -129,13 +125,22 @@ def _check_same(existing: dict[str, Any] | None, header: dict[str, Any], where: 
 
 
 def _drop_torn_tail(path: Path) -> None:
-    """Cut a last line left without its newline by a kill mid-write, so appending cannot glue onto it."""
+    """Make a last line left without its newline by a kill mid-write safe to append after: cut it if it is
+    unfinished (not JSON), or finish it with its newline if the kill came just before that (it is a
+    complete pair, which the resume counted as done)."""
     if not path.is_file():
         return
     data = path.read_bytes()
     if data and not data.endswith(b"\n"):
-        with path.open("r+b") as f:
-            f.truncate(data.rfind(b"\n") + 1)
+        tail = data[data.rfind(b"\n") + 1:]
+        try:
+            json.loads(tail)
+        except ValueError:
+            with path.open("r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+            return
+        with path.open("ab") as f:
+            f.write(b"\n")
 
 
 def _append(handle: Any, row: dict[str, Any]) -> None:
@@ -211,17 +216,44 @@ def run_eval(
     Raises:
         ValueError: a bad dataset or configuration, or an existing ``out`` made with other settings.
     """
-    import torch
-    from lightning.fabric import Fabric
-    from tqdm.auto import tqdm
-
-    from gen2sm.config import compose
-    from gen2sm.data.datasets import load_pair_view
-    from gen2sm.estimator import Gen2SM
-
     out = Path(out)
     if out.suffix != ".jsonl":
         raise ValueError(f"the results file must end in .jsonl, got {out}")
+    run = _plan(dataset, out, config, overrides, kind=kind, max_pairs=max_pairs, seed=seed, include_self=include_self,
+                known_elevations=known_elevations, limit=limit, name=name)
+    fabric = _launch(accelerator, devices, num_nodes, strategy)
+    rank, world = fabric.global_rank, fabric.world_size
+    todo = _todo(run, rank, world)
+    run.parts.mkdir(parents=True, exist_ok=True)
+    shard = run.parts / f"rank{rank}.jsonl"
+    _drop_torn_tail(shard)
+    _evaluate(run, todo, shard, known_elevations, rank, world, progress)
+    fabric.barrier()
+    if rank == 0:
+        _merge(out, run.parts, run.pairs, run.header)
+    fabric.barrier()
+    return out
+
+
+@dataclasses.dataclass
+class _Run:
+    """What every rank of one evaluation shares: its pairs, estimator configuration and header."""
+
+    out: Path
+    parts: Path  # the folder of the ranks' shards
+    pairs: list[PosePair]
+    config: str | os.PathLike
+    overrides: list[str]
+    cfg: Any  # the composed configuration
+    per_object: bool  # the oracle's mesh comes from each pair's object
+    header: dict[str, Any]  # the header line, without the model identity
+
+
+def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, overrides: Sequence[str], *, kind: str,
+          max_pairs: int, seed: int, include_self: bool, known_elevations: bool, limit: int | None, name: str | None) -> _Run:
+    """Read the pairs, compose the estimator's configuration and check it against earlier results of ``out``."""
+    from gen2sm.config import compose
+
     pairs = read_pairs(dataset, kind, max_pairs, seed, include_self)
     if limit is not None:
         if int(limit) < 1:
@@ -236,50 +268,73 @@ def run_eval(
     settings = {"config_name": str(config), "overrides": overrides, "kind": kind, "max_pairs": int(max_pairs), "seed": int(seed),
                 "include_self": bool(include_self), "known_elevations": bool(known_elevations), "limit": limit}
     parts = out.parent / (out.name + ".parts")
-    header0 = results_header(cfg, settings, str(Path(dataset).resolve()), name or out.stem, {})
-    _check_same(_read_lines(out)[0], header0, out)
-    for shard in sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []:
-        _check_same(_read_lines(shard)[0], header0, shard)
+    header = results_header(cfg, settings, str(Path(dataset).resolve()), name or out.stem, {})
+    for existing in (out, *_shards(parts)):
+        _check_same(_read_lines(existing)[0], header, existing)
+    return _Run(out, parts, pairs, config, overrides, cfg, per_object, header)
+
+
+def _shards(parts: Path) -> list[Path]:
+    """The ranks' shards of a results file, in rank order."""
+    return sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []
+
+
+def _launch(accelerator: str, devices: int | str, num_nodes: int, strategy: str) -> Any:
+    """A launched Lightning Fabric, its CPU threads shared among the local processes or its GPU chosen."""
+    import torch
+    from lightning.fabric import Fabric
 
     fabric = Fabric(accelerator=accelerator, devices=devices, num_nodes=num_nodes, strategy=strategy)
     fabric.launch()
-    rank, world = fabric.global_rank, fabric.world_size
-    if accelerator == "cpu" and world > 1:
-        torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
+    if accelerator == "cpu" and fabric.world_size > 1:
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // fabric.world_size))
     elif torch.cuda.is_available() and accelerator in ("gpu", "cuda", "auto"):
         torch.cuda.set_device(fabric.local_rank)
+    return fabric
 
-    done = {pair_key(r) for r in _read_lines(out)[1]}
-    for shard in sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []:
-        done |= {pair_key(r) for r in _read_lines(shard)[1]}
+
+def _todo(run: _Run, rank: int, world: int) -> list[list[PosePair]]:
+    """This rank's unfinished pairs, grouped by (object, reference): every ``world``-th group from the ``rank``-th."""
+    done = {pair_key(r) for path in (run.out, *_shards(run.parts)) for r in _read_lines(path)[1]}
     groups: OrderedDict[tuple[str, int], list[PosePair]] = OrderedDict()
-    for p in pairs:
+    for p in run.pairs:
         groups.setdefault((p.object, p.reference_index), []).append(p)
     mine = [g for i, g in enumerate(groups.values()) if i % world == rank]
     todo = [[p for p in g if pair_key(p) not in done] for g in mine]
-    todo = [g for g in todo if g]
+    return [g for g in todo if g]
 
-    parts.mkdir(parents=True, exist_ok=True)
-    shard = parts / f"rank{rank}.jsonl"
-    _drop_torn_tail(shard)
-    estimators: dict[str | None, Gen2SM] = {}
+
+def _estimators(run: _Run) -> Callable[[str | None], Any]:
+    """The estimator of an object's pairs (one per object for the oracle without a mesh, else one), one in memory at a time."""
+    from gen2sm.estimator import Gen2SM
+
+    cache: dict[str | None, Gen2SM] = {}
 
     def estimator(source: str | None) -> Gen2SM:
-        key = source if per_object else None
-        if key not in estimators:
-            estimators.clear()  # one backbone in memory at a time
-            extra = [f"backbone.mesh={source}"] if per_object else []
-            estimators[key] = Gen2SM.from_config(config, [*overrides, *extra, "progress=false"])
-        return estimators[key]
+        key = source if run.per_object else None
+        if key not in cache:
+            cache.clear()  # one backbone in memory at a time
+            extra = [f"backbone.mesh={source}"] if run.per_object else []
+            cache[key] = Gen2SM.from_config(run.config, [*run.overrides, *extra, "progress=false"])
+        return cache[key]
 
+    return estimator
+
+
+def _evaluate(run: _Run, todo: list[list[PosePair]], shard: Path, known_elevations: bool, rank: int, world: int,
+              progress: bool) -> None:
+    """Estimate every pair of ``todo``, appending each row to ``shard`` as soon as it is done (a header first)."""
+    from tqdm.auto import tqdm
+
+    from gen2sm.data.datasets import load_pair_view
+
+    estimator = _estimators(run)
     errors: list[float] = []
     bar = tqdm(total=sum(len(g) for g in todo), desc=f"eval{'' if world == 1 else f' rank {rank}'}", position=rank,
                disable=not progress, dynamic_ncols=True)
     with shard.open("a") as handle:
         if shard.stat().st_size == 0 or _read_lines(shard)[0] is None:
-            first = estimator(todo[0][0].source).backbone.identity() if todo and not per_object else (
-                {"backbone": str(cfg.backbone.get("_target_")), "mesh": "per object, from the dataset"} if per_object else {})
-            _append(handle, {**header0, "model": first})
+            _append(handle, {**run.header, "model": _model_identity(run, todo, estimator)})
         for group in todo:
             est = estimator(group[0].source)
             ref_view = load_pair_view(group[0], "reference", known_elevations)  # the same image for the whole group
@@ -293,18 +348,20 @@ def run_eval(
                 bar.update(1)
                 bar.set_postfix(acc30=f"{np.mean(np.asarray(errors) <= 30):.0%}", median=f"{statistics.median(errors):.1f}°")
     bar.close()
-    fabric.barrier()
-    if rank == 0:
-        _merge(out, parts, pairs, header0)
-    fabric.barrier()
-    return out
+
+
+def _model_identity(run: _Run, todo: list[list[PosePair]], estimator: Callable[[str | None], Any]) -> dict[str, Any]:
+    """The header's ``model``: the backbone's identity, or the oracle's target and "per object" (none when nothing is left)."""
+    if run.per_object:
+        return {"backbone": str(run.cfg.backbone.get("_target_")), "mesh": "per object, from the dataset"}
+    return estimator(todo[0][0].source).backbone.identity() if todo else {}
 
 
 def _merge(out: Path, parts: Path, pairs: list[PosePair], header0: dict[str, Any]) -> None:
     """Write ``out`` from itself and the shards (pair order, each pair once), then remove the shards."""
     header, rows = _read_lines(out)
     found: dict[tuple, dict[str, Any]] = {pair_key(r): r for r in rows}
-    shards = sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []
+    shards = _shards(parts)
     for s in shards:
         h, rs = _read_lines(s)
         header = header or h

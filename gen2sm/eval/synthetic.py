@@ -1,9 +1,11 @@
-"""Run the estimator on synthetic pairs of rendered objects and measure its errors.
+"""Run an estimator on synthetic pairs of rendered objects and measure its errors.
 
-Used by the end-to-end test and by ``benchmarks/oracle_accuracy.py``: for each object, an
-estimator is composed from a preset with the oracle backbone for that object, the reference is
-prepared once, and every query of the object is estimated. The renders come from the oracle's own
-renderer, so views and the oracle agree on size, field of view and lighting.
+:func:`run_pairs` estimates :class:`gen2sm.data.pairs.SyntheticPair` s with any estimator: for each
+object and reference the reference is rendered and prepared once, then every query of it is
+rendered and estimated. :func:`run_oracle_pairs` does so with the oracle backbone of each object,
+whose own renderer draws the views, so views and the oracle agree on size, field of view and
+lighting. :func:`summarize`, :func:`chance_baseline`, :func:`no_change_errors` and
+:func:`error_histogram` read the results (the end-to-end tests and the benchmarks print them).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import torch
 from gen2sm import geometry
 from gen2sm.data.pairs import SyntheticPair
 from gen2sm.estimator import Gen2SM
+from gen2sm.eval.metrics import random_azimuth_errors
 from gen2sm.images import load_view
 
 __all__ = ["PairResult", "run_pairs", "run_oracle_pairs", "summarize", "chance_baseline", "viewpoint_change", "no_change_errors",
@@ -144,12 +147,9 @@ def chance_baseline(results: Sequence[PairResult], threshold: float = 30.0, n_az
     """
     if not results:
         raise ValueError("no results")
-    az = torch.arange(n_azimuths, dtype=torch.float64) * (360.0 / n_azimuths)
     ps = []
     for r in results:
-        ref_el, q_el = r.pair.reference[0], r.pair.query[0]
-        R = geometry.relative_rotation(torch.full_like(az, ref_el), torch.full_like(az, q_el), az)
-        err = geometry.rotation_error(R, r.pair.gt_rotation().expand(n_azimuths, 3, 3))
+        err = random_azimuth_errors(r.pair.reference[0], r.pair.query[0], r.pair.gt_rotation(), n_azimuths)
         ps.append(float((err < threshold).double().mean()))
     dist = np.zeros(len(ps) + 1)
     dist[0] = 1.0

@@ -2,7 +2,7 @@
 
 gen2sm never downloads weights. Get a LoFTR checkpoint once, on a machine with internet:
 
-* One-2-3-45's choice, ScanNet-trained ``indoor_ds_new.ckpt`` (``official-code.md`` §3.2):
+* One-2-3-45's choice (its elevation estimation matches with it), ScanNet-trained ``indoor_ds_new.ckpt``:
   https://cmp.felk.cvut.cz/~mishkdmy/models/loftr_indoor_ds_new.ckpt (load it with ``variant=indoor_new``);
 * the MegaDepth-trained ``outdoor`` model: https://cmp.felk.cvut.cz/~mishkdmy/models/loftr_outdoor.ckpt.
 
@@ -108,6 +108,7 @@ class LoFTRMatcher(Matcher):
                 "threshold": self.threshold}
 
     def _gray(self, image: np.ndarray) -> torch.Tensor:
+        """``(1, 1, size, size)`` float32 grayscale in [0, 1] of an ``(H, W, 3)`` uint8 image (area resize), on the device."""
         g = cv2.resize(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), (self.size, self.size), interpolation=cv2.INTER_AREA)
         return torch.from_numpy(g.astype(np.float32) / 255.0)[None, None].to(self.device)
 

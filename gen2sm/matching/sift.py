@@ -48,6 +48,7 @@ class SIFTMatcher(Matcher):
                 "cross_check": self.cross_check, "contrast_threshold": self.contrast_threshold}
 
     def _features(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """SIFT keypoints ``(N, 2)`` in the input's pixel coordinates and their descriptors (``None`` when none are found)."""
         gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
         if self.upscale != 1.0:
             gray = cv2.resize(gray, None, fx=self.upscale, fy=self.upscale, interpolation=cv2.INTER_CUBIC)

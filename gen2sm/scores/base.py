@@ -20,7 +20,7 @@ from typing import Any
 
 import torch
 
-from gen2sm._checks import check_elevation
+from gen2sm._checks import as_float_tensor, check_elevation, check_finite
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
 from gen2sm.scores.state import ReferenceState, class_path
@@ -64,9 +64,39 @@ class Objective(ABC):
         """The objective to use for a search stage of the given ``purpose`` ("search"/"refine")."""
         return self
 
+    @staticmethod
+    def candidates(elevation: Any, azimuth: Any, d_radius: Any = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Validated candidates: ``(elevation, azimuth, d_radius)``, each ``(K,)`` float64 (``d_radius`` 0 if ``None``).
+
+        Autograd history is kept (a refinement differentiates through them).
+
+        Raises:
+            ValueError: empty or mismatched lengths, or a non-finite value.
+        """
+        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
+        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
+        if el.shape != az.shape:
+            raise ValueError(f"elevation and azimuth must have the same length, got {el.numel()} and {az.numel()}")
+        if el.numel() == 0:
+            raise ValueError("no candidates given: elevation and azimuth are empty")
+        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
+        if dr.shape != el.shape:
+            raise ValueError(f"d_radius must have one value per candidate, got {dr.numel()} for {el.numel()}")
+        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
+            check_finite(x.detach(), name)
+        return el, az, dr
+
 
 class Score(ABC):
-    """Interface of a score: prepare a reference once, then build objectives for queries."""
+    """Interface of a score: prepare a reference once, then build objectives for queries.
+
+    Attributes:
+        differentiable: whether its objectives have gradients in the pose (``value_and_grad``); a
+            search with a gradient stage (:attr:`gen2sm.search.base.SearchStrategy.uses_gradient`)
+            is refused for a score that has none.
+    """
+
+    differentiable: bool = True
 
     @abstractmethod
     def prepare_reference(
@@ -87,7 +117,7 @@ class BackboneScore(Score):
     """Shared settings and helpers of scores that condition a backbone on the reference image.
 
     Args:
-        reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
+        reference_input: ``"generation"`` (the official 220-px thumbnail) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
     """
@@ -141,6 +171,20 @@ class BackboneScore(Score):
         with torch.no_grad():
             cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
         return self.new_state(backbone, view, elevation, cond.state_tensors("reference.cond."))
+
+    def query_against_encoded_reference(
+        self, backbone: NovelViewBackbone, state: ReferenceState, query: View
+    ) -> tuple[Condition, torch.Tensor]:
+        """``(reference condition, query target latent (1, *latent) float32)`` for an objective against a state of
+        :meth:`encoded_reference`, after checking the backbone and that the state is this score's with it.
+
+        The query's target is a posterior sample seeded by ``generator(2)`` (common to every candidate).
+        """
+        self.check_backbone(backbone)
+        state.check(backbone, self)
+        with torch.no_grad():
+            q_x0 = backbone.encode_target(query.image[None].to(backbone.device), self.generator(2), [query.meta]).float()
+        return self.reference_condition(backbone, state), q_x0
 
     def reference_condition(self, backbone: NovelViewBackbone, state: ReferenceState) -> Condition:
         """The reference's encoding stored by :meth:`encoded_reference`, on the backbone's device."""

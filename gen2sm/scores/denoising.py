@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from gen2sm._checks import as_float_tensor, check_finite, check_positive_int
+from gen2sm._checks import check_positive_int
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.diffusion import stratified_timesteps
 from gen2sm.scores.base import BackboneScore, Objective, Terms
@@ -168,17 +168,7 @@ class DenoiserObjective(Objective):
     def _inputs(
         self, elevation: Any, azimuth: Any, d_radius: Any, terms: Terms
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
-        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
-        if el.shape != az.shape:
-            raise ValueError(f"elevation and azimuth must have the same length, got {el.numel()} and {az.numel()}")
-        if el.numel() == 0:
-            raise ValueError("no candidates given: elevation and azimuth are empty")
-        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
-        if dr.shape != el.shape:
-            raise ValueError(f"d_radius must have one value per candidate, got {dr.numel()} for {el.numel()}")
-        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
-            check_finite(x.detach(), name)
+        el, az, dr = self.candidates(elevation, azimuth, d_radius)
         return el, az, dr, self._terms(terms)
 
     def _terms(self, terms: Terms) -> torch.Tensor:
@@ -254,7 +244,7 @@ class DenoisingScore(BackboneScore):
         timestep_range: fractions ``(lo, hi)`` of the schedule for the stratified timesteps.
         chunk_rows: maximum denoiser rows per model call.
         grad_chunk_rows: maximum rows per model call when gradients are needed (refinement).
-        reference_input: ``"generation"`` (the official 220-px thumbnail, §2.5a) or ``"score"``
+        reference_input: ``"generation"`` (the official 220-px thumbnail) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
         weighting: ``"eps"`` (the paper's and the official code's: the ε-MSE of every row) or

@@ -10,8 +10,9 @@ come from the candidate alone (common random numbers, as in the denoiser scores)
 This is the family of methods the paper compares against (E2VG generates many views and matches
 features); it spends ``steps × (2 if guidance != 1 else 1)`` denoiser rows per candidate, so it can
 be compared with the two-side and one-side scores at equal rows (``benchmarks/accuracy.py``). It is
-**not differentiable** in the pose (the gradient would pass through the whole sampler), so pair it
-with ``search=grid`` or CMA-ES, never SGD refinement.
+**not differentiable** in the pose (the gradient would pass through the whole sampler):
+``score=generate_match`` brings ``search=grid``, and a search with a gradient stage (SGD, the trust
+region) is refused (:attr:`GenerateMatchScore.differentiable`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 
 import torch
 
-from gen2sm._checks import as_float_tensor, check_finite, check_positive_int
+from gen2sm._checks import check_positive_int
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
 from gen2sm.scores.base import BackboneScore, Objective, Terms
@@ -39,6 +40,9 @@ class GenerateMatchScore(BackboneScore):
         reference_input: ``"generation"`` or ``"score"`` framing of the reference fed to the model.
         seed: seed of the shared starting noise and of the query's target encoding.
     """
+
+    #: a generation from scratch per candidate: no gradient in the pose
+    differentiable = False
 
     def __init__(
         self,
@@ -71,12 +75,7 @@ class GenerateMatchScore(BackboneScore):
 
     def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> GenerateMatchObjective:
         """The generate-and-match objective of ``query`` against ``state``."""
-        self.check_backbone(backbone)
-        state.check(backbone, self)
-        device = backbone.device
-        with torch.no_grad():
-            q_x0 = backbone.encode_target(query.image[None].to(device), self.generator(2), [query.meta]).float()
-        ref_cond = self.reference_condition(backbone, state)
+        ref_cond, q_x0 = self.query_against_encoded_reference(backbone, state, query)
         noise = torch.randn((1, *backbone.capabilities.latent_shape), generator=self.generator(100), dtype=torch.float32)
         return GenerateMatchObjective(self, backbone, ref_cond, state.elevation, q_x0, noise, state.reference.meta)
 
@@ -102,15 +101,9 @@ class GenerateMatchObjective(Objective):
         self.rows = 0
 
     def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
-        el = as_float_tensor(elevation, "elevation", torch.float64).reshape(-1)
-        az = as_float_tensor(azimuth, "azimuth", torch.float64).reshape(-1)
-        if el.shape != az.shape or el.numel() == 0:
-            raise ValueError(f"elevation and azimuth must be non-empty and of the same length, got {el.numel()} and {az.numel()}")
+        el, az, dr = self.candidates(elevation, azimuth, d_radius)
         if el.requires_grad or az.requires_grad:
-            raise ValueError("the generate-and-match score is not differentiable in the pose; use search=grid (or CMA-ES)")
-        dr = torch.zeros_like(el) if d_radius is None else as_float_tensor(d_radius, "d_radius", torch.float64).reshape(-1)
-        for name, x in (("elevation", el), ("azimuth", az), ("d_radius", dr)):
-            check_finite(x, name)
+            raise ValueError("the generate-and-match score is not differentiable in the pose; use a search without a gradient stage (search=grid)")
         k = el.numel()
         dev = self.backbone.device
         s = self.score
@@ -126,4 +119,4 @@ class GenerateMatchObjective(Objective):
         return (x - self.query_x0).pow(2).flatten(1).mean(1).double().cpu()
 
     def value_and_grad(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None):
-        raise ValueError("the generate-and-match score is not differentiable in the pose; use search=grid (or CMA-ES)")
+        raise ValueError("the generate-and-match score is not differentiable in the pose; use a search without a gradient stage (search=grid)")

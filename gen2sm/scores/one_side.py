@@ -7,11 +7,11 @@ residual averaged over the samples. Nothing is generated, so the reference state
 reference's encoding.
 
 **Learning rate.** The loss is one mean-squared residual, where an official two-side refinement step
-sums 64 (32 intermediate views × 2 directions), so ``score=one_side`` sets the refinement's learning
-rate to ``1400 × 64`` (its config). The angle steps would be the same with the loss scaled ×64 and the
-official rate, but the radius step (``lr_radius = 1``) would grow 64×, so the scale stays in the
-config, where the search settings are. This is the baseline the two-side score improves on under large viewpoint
-changes, where a single generation from the reference degrades.
+sums 64 (32 intermediate views × 2 directions), so the objective declares ``sgd_lr_scale = 64``: an
+SGD refinement's angle learning rate (stated for the two-side loss, official 1400) is scaled by it,
+its radius rate is not (scaling the loss instead would grow the radius step 64×). This is the
+baseline the two-side score improves on under large viewpoint changes, where a single generation
+from the reference degrades.
 """
 
 from __future__ import annotations
@@ -43,17 +43,18 @@ class OneSideScore(DenoisingScore):
 
     def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> OneSideObjective:
         """The one-side objective of ``query`` against the prepared reference ``state`` (its search stage)."""
-        self.check_backbone(backbone)
-        state.check(backbone, self)
-        device = backbone.device
-        with torch.no_grad():
-            q_x0 = backbone.encode_target(query.image[None].to(device), self.generator(2), [query.meta]).float()
-        ref_cond = self.reference_condition(backbone, state)
+        ref_cond, q_x0 = self.query_against_encoded_reference(backbone, state, query)
         return OneSideObjective(self, backbone, ref_cond, state.elevation, q_x0, "search")
 
 
 class OneSideObjective(DenoiserObjective):
-    """One-side loss of candidate query viewpoints (a single term)."""
+    """One-side loss of candidate query viewpoints (a single term).
+
+    Attributes:
+        sgd_lr_scale: 64, the factor of an SGD step's angle learning rate (module docstring).
+    """
+
+    sgd_lr_scale = 64.0
 
     def __init__(
         self,

@@ -1,4 +1,4 @@
-r"""The two-side score of Gen2SM (paper Eq. 5; ``official-code.md`` §2.6, §3.3, §5.3, §6).
+r"""The two-side score of Gen2SM (paper Eq. 5, both directions as the official code scores them).
 
 Reference side (once per reference, :meth:`TwoSideScore.prepare_reference`): generate the
 reference at the ``N`` Fibonacci-hemisphere intermediate viewpoints :math:`(\theta_i, \phi_i)`

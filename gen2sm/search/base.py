@@ -42,6 +42,10 @@ class SearchObjective(Protocol):
     Attributes:
         n_terms: number of summands of the loss (e.g. intermediate views); ``terms=`` selects some.
         rows: denoiser rows spent so far (a strategy reports the difference).
+
+    Optional: ``sgd_lr_scale`` (float, 1 when absent), the factor by which an SGD step's learning
+    rate, stated for the official two-side loss, is scaled for this objective's loss
+    (:class:`gen2sm.search.SGDRefine`).
     """
 
     n_terms: int
@@ -97,6 +101,10 @@ class _CallableObjective:
     @property
     def n_terms(self) -> int:
         return int(getattr(self.fn, "n_terms", 1))
+
+    @property
+    def sgd_lr_scale(self) -> float:
+        return float(getattr(self.fn, "sgd_lr_scale", 1.0))
 
     def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
         return self.fn(elevation, azimuth, d_radius, terms=terms)
@@ -221,8 +229,11 @@ class SearchResult:
 class SearchStrategy(ABC):
     """Interface of a search strategy (see the module docstring)."""
 
-    #: "search" strategies need only loss values, "refine" strategies use gradients.
+    #: which objective stage the strategy runs on (:meth:`SearchObjective.stage`): "search" or "refine"
     purpose: str = "search"
+    #: whether the strategy calls ``value_and_grad`` (a score without pose gradients cannot run it;
+    #: :attr:`gen2sm.scores.base.Score.differentiable`)
+    uses_gradient: bool = False
 
     @abstractmethod
     def run(self, objective: SearchObjective, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:

@@ -32,6 +32,11 @@ class Chain(SearchStrategy):
                 raise ValueError(f"chain members must be SearchStrategy instances, got {type(s).__name__}")
         self.strategies = strategies
 
+    @property
+    def uses_gradient(self) -> bool:  # type: ignore[override]
+        """Whether any member calls ``value_and_grad``."""
+        return any(s.uses_gradient for s in self.strategies)
+
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         trace, rows, result = [], 0, None
         current = init

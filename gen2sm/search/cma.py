@@ -34,7 +34,7 @@ class CMASearch(SearchStrategy):
 
     def __init__(
         self,
-        iterations: int = 8,
+        iterations: int = 12,
         popsize: int = 16,
         sigma: float = 30.0,
         stds: tuple[float, float] = (0.5, 2.0),

@@ -1,4 +1,4 @@
-"""Coarse-to-fine grid search over (elevation, azimuth) (``official-code.md`` §5.2; paper §3.3).
+"""Coarse-to-fine grid search over (elevation, azimuth): the official code's schedule and the paper's (§3.3).
 
 Official schedule (``schedule="official"``):
 

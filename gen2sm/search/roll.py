@@ -76,8 +76,8 @@ class RollSearch:
     """
 
     def __init__(self, range: tuple[float, float] | list[float] = (-45.0, 45.0), step: float = 15.0,
-                 iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 1,
-                 separation: float = 60.0, extra_iterations: int = 0) -> None:
+                 iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 4,
+                 separation: float = 60.0, extra_iterations: int = 16) -> None:
         lo, hi = (float(v) for v in range)
         check_finite([lo, hi, step, sigma], "roll search settings")
         if not lo <= hi:

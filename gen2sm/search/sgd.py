@@ -1,4 +1,4 @@
-"""Gradient refinement of (elevation, azimuth) by plain SGD (``official-code.md`` §6).
+"""Gradient refinement of (elevation, azimuth) by plain SGD, as the official code refines.
 
 Official defaults: parameters in **degrees** (elevation, azimuth) plus a radius delta (a nuisance
 parameter, discarded at the end), ``torch.optim.SGD`` without momentum, learning rate 1400 for the
@@ -34,9 +34,14 @@ __all__ = ["SGDRefine"]
 class SGDRefine(SearchStrategy):
     """SGD refinement through the objective's gradient.
 
+    The learning rate of the angles is stated for the official two-side loss (a sum of 64 residuals
+    per step: 32 intermediate views × 2 directions); an objective whose loss is on another scale
+    declares the factor as ``sgd_lr_scale`` (:class:`~gen2sm.search.base.SearchObjective`; 1 when
+    absent), which multiplies ``lr`` but not ``lr_radius`` (one-side's single residual: 64).
+
     Args:
         iterations: number of SGD steps.
-        lr: learning rate of elevation and azimuth (degrees per unit gradient).
+        lr: learning rate of elevation and azimuth (degrees per unit gradient of the two-side loss).
         lr_radius: learning rate of the radius delta (0 freezes it).
         decay: factor applied to both learning rates every ``decay_interval`` iterations.
         decay_interval: see ``decay``.
@@ -46,6 +51,7 @@ class SGDRefine(SearchStrategy):
     """
 
     purpose = "refine"
+    uses_gradient = True
 
     def __init__(
         self,
@@ -75,7 +81,8 @@ class SGDRefine(SearchStrategy):
         el = torch.tensor([init.require_elevation("sgd")], dtype=torch.float64, requires_grad=True)
         az = torch.tensor([float(init.azimuth)], dtype=torch.float64, requires_grad=True)
         dr = torch.tensor([float(init.d_radius)], dtype=torch.float64, requires_grad=True)
-        opt = torch.optim.SGD([{"params": [el, az], "lr": self.lr}, {"params": [dr], "lr": self.lr_radius}])
+        lr = self.lr * float(getattr(objective, "sgd_lr_scale", 1.0))
+        opt = torch.optim.SGD([{"params": [el, az], "lr": lr}, {"params": [dr], "lr": self.lr_radius}])
         n_terms = int(objective.n_terms)
         trace: list[Evaluation] = []
         loss_value = float("nan")

@@ -79,10 +79,11 @@ class TrustRegionRefine(SearchStrategy):
     """
 
     purpose = "refine"
+    uses_gradient = True
 
-    def __init__(self, iterations: int = 8, step: float = 2.0, min_step: float = 0.05, max_step: float = 8.0,
-                 grow: float = 2.0, shrink: float = 0.25, starts: int = 1, term_stride: int = 1,
-                 alternative_ratio: float = math.inf, sphere_metric: bool = True, reset_cos: float = 0.5) -> None:
+    def __init__(self, iterations: int = 13, step: float = 4.0, min_step: float = 0.05, max_step: float = 8.0,
+                 grow: float = 2.0, shrink: float = 0.25, starts: int = 2, term_stride: int = 2,
+                 alternative_ratio: float = 4.0, sphere_metric: bool = True, reset_cos: float = 1.0) -> None:
         self.iterations = check_positive_int(iterations, "iterations", integral_floats=False)
         self.term_stride = check_positive_int(term_stride, "term_stride", integral_floats=False)
         self.starts = check_positive_int(starts, "starts", integral_floats=False)

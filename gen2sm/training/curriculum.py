@@ -16,7 +16,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from gen2sm.backbones.zero123_tiny import save_tiny
+from gen2sm.backbones.shipped import save_shipped
 from gen2sm.eval.diagnose import bank_pairs, bank_sensitivity, best_timestep_range
 from gen2sm.training.data import PairSampler
 from gen2sm.training.report import sample_grid
@@ -97,7 +97,7 @@ class Curriculum(L.Callback):
             "pathways": list(module.pathways),
             **(extra or {}),
         }
-        save_tiny(folder, module.ema, info, dtype=torch.float16, depth_net=module.depth_ema)
+        save_shipped(folder, module.ema, info, dtype=torch.float16, depth_net=module.depth_ema)
 
     def on_train_batch_end(self, trainer: Any, module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
         step = int(trainer.global_step)

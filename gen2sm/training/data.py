@@ -1,167 +1,22 @@
-r"""Rendered view banks and the pair sampler of the training set.
+r"""The pair sampler of the training set: (condition, target) pairs of views of one object.
 
-A :class:`ViewBank` holds, for every rendered view of every object, the two images the model sees at
-inference, already prepared by the inference code path (:func:`gen2sm.images.load_view` at 256 px,
-then the backbone's antialiased resize to the model size): the **score framing** (``View.image``:
-query, targets, intermediate views) and the **generation framing** (``View.generation_image``: the
-reference fed to generation, 220/256 of the size). Viewpoints are the *looked-at* viewpoints
-(``View.meta["looked_at_viewpoint"]``), which the method estimates, in degrees.
-
-Views are drawn with ``sin(elevation)`` uniform in ``[sin(-5°), sin(85°)]`` (the intermediate views
-cover elevations 0…83°) and uniform azimuths; radius 1.8, 128-px renders with field of view 49.1°,
-lit (the defaults of the synthetic renderer).
+The views are a :class:`gen2sm.data.view_bank.ViewBank` (rendered and prepared by the inference code
+path; :func:`gen2sm.data.view_bank.render_view_bank`). :class:`PairSampler` draws pairs of distinct
+views of one object, weighting objects as the curriculum says, and returns them with their camera
+delta as a :class:`PairBatch`.
 """
 
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-from tqdm.auto import tqdm
 
-__all__ = ["ViewBank", "render_view_bank", "PairBatch", "PairSampler", "ELEVATION_RANGE", "model_size", "sample_viewpoints"]
+from gen2sm.data.view_bank import ViewBank
 
-ELEVATION_RANGE = (-5.0, 85.0)
-
-
-@dataclass
-class ViewBank:
-    """Prepared views of several objects.
-
-    Attributes:
-        images: ``(V, 3, S, S)`` float16 in [0, 1], score framing.
-        generation_images: ``(V, 3, S, S)`` float16 in [0, 1], generation framing.
-        elevation: ``(V,)`` float32 looked-at elevations, degrees.
-        azimuth: ``(V,)`` float32 looked-at azimuths, degrees.
-        object_index: ``(V,)`` int64 index into ``objects``.
-        objects: object names (``"procedural:<seed>"``, ``"duck"``, a mesh path, ...).
-    """
-
-    images: torch.Tensor
-    generation_images: torch.Tensor
-    elevation: torch.Tensor
-    azimuth: torch.Tensor
-    object_index: torch.Tensor
-    objects: list[str]
-
-    def __len__(self) -> int:
-        return int(self.images.shape[0])
-
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the bank as one safetensors file (object names in its metadata)."""
-        import json
-
-        from safetensors.torch import save_file
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tensors = {k: getattr(self, k).contiguous() for k in ("images", "generation_images", "elevation", "azimuth", "object_index")}
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        save_file(tensors, str(tmp), metadata={"objects": json.dumps(self.objects)})
-        os.replace(tmp, path)
-        return path
-
-    @classmethod
-    def load(cls, path: str | os.PathLike) -> ViewBank:
-        """Read a bank written by :meth:`save`."""
-        import json
-
-        from safetensors import safe_open
-
-        with safe_open(str(path), framework="pt") as f:
-            objects = json.loads(f.metadata()["objects"])
-            t = {k: f.get_tensor(k) for k in f.keys()}
-        return cls(objects=objects, **t)
-
-    def subset(self, objects: Sequence[int]) -> ViewBank:
-        """The views of the objects with the given indices (indices renumbered)."""
-        keep = torch.as_tensor(list(objects), dtype=torch.int64)
-        rows = torch.isin(self.object_index, keep)
-        remap = torch.full((len(self.objects),), -1, dtype=torch.int64)
-        remap[keep] = torch.arange(keep.numel())
-        return ViewBank(
-            self.images[rows], self.generation_images[rows], self.elevation[rows], self.azimuth[rows],
-            remap[self.object_index[rows]], [self.objects[i] for i in keep.tolist()],
-        )
-
-    @staticmethod
-    def cat(banks: Sequence[ViewBank]) -> ViewBank:
-        """Concatenate banks (object indices offset)."""
-        offsets = np.cumsum([0] + [len(b.objects) for b in banks[:-1]])
-        return ViewBank(
-            torch.cat([b.images for b in banks]), torch.cat([b.generation_images for b in banks]),
-            torch.cat([b.elevation for b in banks]), torch.cat([b.azimuth for b in banks]),
-            torch.cat([b.object_index + int(o) for b, o in zip(banks, offsets)]),
-            [name for b in banks for name in b.objects],
-        )
-
-
-def model_size(image: torch.Tensor, size: int) -> torch.Tensor:
-    """The backbones' resize (``UNetBackbone._model_input``) of one image ``(C, H, W)``: antialiased bilinear to ``size``."""
-    return F.interpolate(image[None], size=(size, size), mode="bilinear", align_corners=False, antialias=True)[0]
-
-
-def sample_viewpoints(n: int, rng: np.random.Generator, elevation_range: tuple[float, float] = ELEVATION_RANGE) -> np.ndarray:
-    """``(n, 2)`` (elevation, azimuth) in degrees: stratified ``sin(elevation)`` and azimuth, jittered."""
-    lo, hi = (math.sin(math.radians(e)) for e in elevation_range)
-    k = (np.arange(n) + rng.uniform(size=n)) / n
-    z = lo + (hi - lo) * rng.permutation(k)
-    az = 360.0 * (np.arange(n) + rng.uniform(size=n)) / n
-    return np.stack([np.degrees(np.arcsin(z)), az], axis=1)
-
-
-def render_view_bank(
-    objects: Sequence[str],
-    views_per_object: int,
-    seed: int = 0,
-    size: int = 32,
-    render_size: int = 128,
-    lighting: str = "lit",
-    radius: float = 1.8,
-    elevation_range: tuple[float, float] = ELEVATION_RANGE,
-    progress: bool = True,
-) -> ViewBank:
-    """Render and prepare ``views_per_object`` random views of each object.
-
-    Args:
-        objects: mesh names for :func:`gen2sm.data.synthetic.load_mesh` (``"procedural:<seed>"``, ...).
-        views_per_object: views per object.
-        seed: seed of the viewpoints (object ``i`` uses ``seed * 1_000_003 + i``).
-        size: model size of the stored images.
-        render_size: side of the renders before preparation.
-        lighting: ``"lit"`` or ``"flat"``.
-        radius: camera distance.
-        elevation_range: elevation range (degrees) of the views.
-        progress: show a progress bar.
-
-    Returns:
-        The :class:`ViewBank`.
-    """
-    from gen2sm.data.synthetic import Renderer, load_mesh
-    from gen2sm.images import load_view
-
-    imgs, gens, els, azs, idx = [], [], [], [], []
-    for i, name in enumerate(tqdm(list(objects), desc="render", disable=not progress)):
-        rng = np.random.default_rng(seed * 1_000_003 + i)
-        with Renderer(load_mesh(name), size=render_size, lighting=lighting) as renderer:
-            for el, az in sample_viewpoints(views_per_object, rng, elevation_range):
-                view = load_view(renderer.render(float(el), float(az), radius))
-                imgs.append(model_size(view.image, size).half())
-                gens.append(model_size(view.generation_image, size).half())
-                la = view.meta["looked_at_viewpoint"]
-                els.append(la["elevation"])
-                azs.append(la["azimuth"])
-                idx.append(i)
-    return ViewBank(
-        torch.stack(imgs), torch.stack(gens), torch.tensor(els, dtype=torch.float32),
-        torch.tensor(azs, dtype=torch.float32), torch.tensor(idx, dtype=torch.int64), list(objects),
-    )
+__all__ = ["PairBatch", "PairSampler"]
 
 
 @dataclass

@@ -1,7 +1,7 @@
-"""Train :class:`gen2sm.backbones.depth.DepthNet` on rendered depth (minutes on a CPU).
+"""Train :class:`gen2sm.backbones.depth.DepthNet` on rendered depth, on a CPU.
 
 Data: prepared views of procedural objects with their depth in the looked-at camera
-(:func:`gen2sm.eval.ceilings.render_prepared`), by default the main model's training objects
+(:func:`gen2sm.data.view_bank.render_prepared`), by default the main model's training objects
 (``procedural:20`` onwards), never the held-out ones (``100000`` onwards). Loss: the L1 distance of
 log-depths on the object's pixels that have a depth; horizontal flips as augmentation (a mirrored
 view has the mirrored depth). Deterministic for a seed.
@@ -22,7 +22,7 @@ __all__ = ["depth_data", "depth_loss", "depth_error", "train_depth"]
 def depth_data(objects: Sequence[str], views: int, seed: int = 0, size: int = 32, progress: bool = True
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``(images (N, 3, S, S), depths (N, S, S), masks (N, S, S))`` of prepared renders."""
-    from gen2sm.eval.ceilings import render_prepared
+    from gen2sm.data.view_bank import render_prepared
 
     vs = render_prepared(objects, views, seed=seed, size=size, progress=progress)
     return (torch.stack([v.image for v in vs]), torch.stack([v.depth for v in vs]), torch.stack([v.mask for v in vs]))

@@ -32,7 +32,7 @@ import torch
 
 from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, SPLAT_CHANNELS, WARP_CHANNELS, check_pathways, pathway_input
 from gen2sm.backbones.pixel import PixelBackbone
-from gen2sm.backbones.zero123_tiny import TINY_PROVENANCE, TINY_SCHEDULER_CONFIG, build_tiny_unet, tiny_scheduler
+from gen2sm.backbones.shipped import SHIPPED_PROVENANCE, SHIPPED_SCHEDULER_CONFIG, build_shipped_unet, shipped_scheduler
 from gen2sm.diffusion import add_noise, v_target
 from gen2sm.training.data import PairBatch
 
@@ -110,10 +110,10 @@ def warm_start(unet: torch.nn.Module, folder: str, pathways: tuple[str, ...] | N
 
 
 class NovelViewModule(L.LightningModule):
-    """Trains a pixel-space pathway UNet (:mod:`gen2sm.backbones.zero123_tiny`).
+    """Trains a pixel-space pathway UNet (:mod:`gen2sm.backbones.shipped`).
 
     Args:
-        unet_overrides: changes to :data:`~gen2sm.backbones.zero123_tiny.TINY_UNET_CONFIG`.
+        unet_overrides: changes to :data:`~gen2sm.backbones.shipped.SHIPPED_UNET_CONFIG`.
         lr: AdamW learning rate after warm-up.
         warmup_steps: linear warm-up steps.
         weight_decay: AdamW weight decay.
@@ -124,7 +124,7 @@ class NovelViewModule(L.LightningModule):
         seed: initialisation seed.
         init_from: optional model folder (``unet/``) to start from (:func:`warm_start`: new pathway
             channels start at zero, or from the proxy warp's for the depth splat).
-        pathways: the camera pathways (default: ``TINY_PROVENANCE``'s rays, proxy warp and FiLM; the
+        pathways: the camera pathways (default: ``SHIPPED_PROVENANCE``'s rays, proxy warp and FiLM; the
             shipped model has ``SHIPPED_PATHWAYS``).
         depth_net: a :class:`~gen2sm.backbones.depth.DepthNet` folder to start the depth network from
             (required with ``camera_splat``; ``gen2sm train-depth``).
@@ -149,8 +149,8 @@ class NovelViewModule(L.LightningModule):
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
-        self.pathways = check_pathways(TINY_PROVENANCE["pathways"] if pathways is None else pathways)
-        self.unet = build_tiny_unet(seed, pathways=self.pathways, **(unet_overrides or {}))
+        self.pathways = check_pathways(SHIPPED_PROVENANCE["pathways"] if pathways is None else pathways)
+        self.unet = build_shipped_unet(seed, pathways=self.pathways, **(unet_overrides or {}))
         if init_from:
             warm_start(self.unet, init_from, self.pathways)
         self.ema = copy.deepcopy(self.unet).requires_grad_(False).eval()
@@ -163,7 +163,7 @@ class NovelViewModule(L.LightningModule):
             self.depth_net = DepthNet.from_pretrained(depth_net).train()
             self.depth_net.requires_grad_(float(depth_lr) > 0)
             self.depth_ema = copy.deepcopy(self.depth_net).requires_grad_(False).eval()
-        self.register_buffer("alphas_cumprod", tiny_scheduler().alphas_cumprod.float(), persistent=False)
+        self.register_buffer("alphas_cumprod", shipped_scheduler().alphas_cumprod.float(), persistent=False)
         self._gen = torch.Generator().manual_seed(seed + 1)
 
     # -- training ----------------------------------------------------------------------------------
@@ -226,6 +226,6 @@ class NovelViewModule(L.LightningModule):
         unet = copy.deepcopy(self.ema if ema else self.unet).float().eval()
         depth = None if self.depth_net is None else copy.deepcopy(self.depth_ema if ema else self.depth_net).float().eval()
         return PixelBackbone(
-            unet, pathways=self.pathways, scheduler_config=TINY_SCHEDULER_CONFIG, depth_net=depth,
-            info={"source": f"training step {self.global_step}", "license": TINY_PROVENANCE["license"]},
+            unet, pathways=self.pathways, scheduler_config=SHIPPED_SCHEDULER_CONFIG, depth_net=depth,
+            info={"source": f"training step {self.global_step}", "license": SHIPPED_PROVENANCE["license"]},
         )

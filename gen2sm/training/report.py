@@ -112,7 +112,7 @@ def model_card(folder: str | os.PathLike, diagnosis: dict[str, Any], extra: str 
     tr = info.get("training", {})
     size = sum(f.stat().st_size for f in folder.rglob("*.safetensors"))
     lines = [
-        "# gen2sm zero123_tiny — model card",
+        "# gen2sm shipped model — model card",
         "",
         "A small Zero123-style novel-view diffusion model trained by gen2sm on its own procedural renders, so that the",
         "whole pipeline runs on a CPU. **It is a toy prior**: 32 × 32 pixels, about 10 M parameters, trained for minutes",

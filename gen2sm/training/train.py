@@ -1,6 +1,6 @@
 r"""``gen2sm train CONFIG [KEY=VALUE ...]``: train gen2sm's small model with a curriculum, on Lightning.
 
-The configuration (``configs/train/zero123_tiny.yaml``; ``KEY=VALUE`` overrides in OmegaConf dot
+The configuration (``configs/train/shipped_warp.yaml``; ``KEY=VALUE`` overrides in OmegaConf dot
 notation) names the data, model, optimiser, curriculum and trainer settings. The run:
 
 1. renders (or reads from ``data.cache``) four view banks: the **core** objects (few objects, many
@@ -40,7 +40,7 @@ def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> 
 
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"training config {p} does not exist (e.g. configs/train/zero123_tiny.yaml)")
+        raise ValueError(f"training config {p} does not exist (e.g. configs/train/shipped_warp.yaml)")
     cfg = OmegaConf.load(p)
     for o in overrides or []:
         if "=" not in o:
@@ -59,7 +59,7 @@ def _bank_spec(spec: Any) -> tuple[list[str], int, int]:
 
 def build_banks(cfg: Any, progress: bool = True) -> dict[str, Any]:
     """Render or read the four view banks named in ``cfg.data`` (cached as safetensors)."""
-    from gen2sm.training.data import ViewBank, render_view_bank
+    from gen2sm.data.view_bank import ViewBank, render_view_bank
 
     cache = Path(str(cfg.data.cache))
     banks = {}
@@ -92,8 +92,9 @@ def main(config: str | os.PathLike, overrides: list[str] | None = None) -> Path:
     from lightning.pytorch.callbacks import ModelCheckpoint
     from lightning.pytorch.loggers import CSVLogger
 
+    from gen2sm.data.view_bank import ViewBank
     from gen2sm.training.curriculum import Curriculum
-    from gen2sm.training.data import PairSampler, ViewBank
+    from gen2sm.training.data import PairSampler
     from gen2sm.training.module import NovelViewModule
 
     cfg = load_config(config, overrides)

@@ -144,23 +144,23 @@ def test_foreground_is_what_is_not_white():
 
 # -- the model ----------------------------------------------------------------------------------------------
 def _splat_unet(seed=0):
-    from gen2sm.backbones.zero123_tiny import build_tiny_unet
+    from gen2sm.backbones.shipped import build_shipped_unet
 
-    return build_tiny_unet(seed, pathways=SPLAT, **SMALL)
+    return build_shipped_unet(seed, pathways=SPLAT, **SMALL)
 
 
 def test_pixel_backbone_needs_and_uses_its_depth_network(tmp_path):
     from gen2sm.backbones.pixel import PixelBackbone
-    from gen2sm.backbones.zero123_tiny import TINY_SCHEDULER_CONFIG, load_tiny, save_tiny
+    from gen2sm.backbones.shipped import SHIPPED_SCHEDULER_CONFIG, load_shipped, save_shipped
 
     unet = _splat_unet()
     with pytest.raises(ValueError, match="needs its depth network"):
-        PixelBackbone(unet, pathways=SPLAT, scheduler_config=TINY_SCHEDULER_CONFIG)
+        PixelBackbone(unet, pathways=SPLAT, scheduler_config=SHIPPED_SCHEDULER_CONFIG)
     net = DepthNet((8, 8, 8))
     torch.nn.init.normal_(net.head.weight, std=0.1)  # a depth that varies with the image
-    folder = save_tiny(tmp_path / "m", unet, {"pathways": list(SPLAT)}, depth_net=net)
+    folder = save_shipped(tmp_path / "m", unet, {"pathways": list(SPLAT)}, depth_net=net)
     assert json.loads((folder / "gen2sm.json").read_text())["pathways"] == list(SPLAT)
-    model = load_tiny(folder)
+    model = load_shipped(folder)
     assert model.pathways == tuple(sorted(SPLAT)) and isinstance(model.depth_net, DepthNet)
     imgs = torch.ones(2, 3, 16, 16)
     imgs[:, :, 4:12, 4:12] = torch.rand(2, 3, 8, 8) * 0.8
@@ -182,15 +182,15 @@ def test_pixel_backbone_needs_and_uses_its_depth_network(tmp_path):
 
     shutil.rmtree(folder / "depth")
     with pytest.raises(ValueError, match="not a depth-network folder"):
-        load_tiny(folder)
+        load_shipped(folder)
 
 
 def test_warm_start_maps_the_input_blocks_by_name(tmp_path):
-    from gen2sm.backbones.zero123_tiny import build_tiny_unet, save_tiny
+    from gen2sm.backbones.shipped import build_shipped_unet, save_shipped
     from gen2sm.training.module import warm_start
 
-    src = build_tiny_unet(1, **SMALL)  # the shipped pathways: rays, warp, film (16 input channels)
-    folder = save_tiny(tmp_path / "src", src)
+    src = build_shipped_unet(1, **SMALL)  # the shipped pathways: rays, warp, film (16 input channels)
+    folder = save_shipped(tmp_path / "src", src)
     dst = _splat_unet(2)
     skipped = warm_start(dst, str(folder), SPLAT)
     assert skipped == []

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from gen2sm.backbones.pathways import RAY_FOV, RAY_RADIUS, SPHERE_RADIUS, check_pathways, input_channels, plucker_rays, sphere_warp, unet_input
+from gen2sm.backbones.pathways import RAY_FOV, RAY_RADIUS, SPHERE_RADIUS, check_pathways, input_channels, pathway_input, plucker_rays, sphere_warp
 from gen2sm.backbones.zero123 import camera_embedding
 
 
@@ -63,17 +63,18 @@ def test_rays_are_differentiable_and_float32_under_autocast():
     assert float(de.grad.abs()) > 0 and float(da.grad.abs()) > 0
 
 
-def test_unet_input_layout_and_unconditional_rows():
+def test_pathway_input_layout_and_unconditional_rows():
     x_t, concat = torch.randn(2, 3, 4, 4), torch.randn(2, 3, 4, 4)
-    emb = camera_embedding(_rad(10.0, -20.0), _rad(30.0, 200.0), torch.zeros(2))
-    inp, labels = unet_input(x_t, concat, emb, ("camera_rays", "camera_film"), unconditional=torch.tensor([True, False]))
+    de, da, dr = _rad(10.0, -20.0), _rad(30.0, 200.0), torch.zeros(2)
+    emb = camera_embedding(de, da, dr)
+    inp, labels = pathway_input(x_t, concat, de, da, dr, ("camera_rays", "camera_film"), unconditional=torch.tensor([True, False]))
     assert inp.shape == (2, 12, 4, 4)
     torch.testing.assert_close(inp[:, :3], x_t)
     assert float(inp[0, 3:].abs().max()) == 0.0 and float(labels[0].abs().max()) == 0.0  # dropped row
     torch.testing.assert_close(inp[1, 3:6], concat[1])
     torch.testing.assert_close(inp[1, 6:], plucker_rays(_rad(-20.0), _rad(200.0), torch.zeros(1), 4)[0], atol=1e-5, rtol=0)
     torch.testing.assert_close(labels[1], emb[1])
-    inp2, labels2 = unet_input(x_t, concat, emb, ())
+    inp2, labels2 = pathway_input(x_t, concat, de, da, dr, ())
     assert inp2.shape == (2, 6, 4, 4) and labels2 is None
 
 

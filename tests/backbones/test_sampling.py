@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from gen2sm.backbones.sampling import ddim_generate, guided_output, randn
-from gen2sm.backbones.zero123_tiny import tiny_scheduler
+from gen2sm.backbones.shipped import shipped_scheduler
 from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod
 
 
@@ -46,8 +46,8 @@ def test_ddim_is_seeded_chunk_invariant_with_shared_noise_and_checks_shapes():
 
 
 def test_a_zero_terminal_snr_first_step_is_taken_deterministically():
-    sched_cfg = dict(tiny_scheduler().config)
-    ab = tiny_scheduler().alphas_cumprod.double()
+    sched_cfg = dict(shipped_scheduler().config)
+    ab = shipped_scheduler().alphas_cumprod.double()
     assert float(ab[-1]) == 0.0
     out = ddim_generate(n=2, denoiser=_stub(lambda z, t: torch.zeros_like(z)), decode=lambda z: z,
                         scheduler=lambda: ddim_scheduler(sched_cfg), latent_shape=(1, 2, 2), alphas_cumprod=ab,

@@ -357,7 +357,7 @@ def test_cli_estimate_with_a_zero123_xl_folder(folder, tmp_path, capsys):
 
     for i, name in enumerate(("ref.png", "query.png")):
         Image.fromarray((images(1, i)[0].permute(1, 2, 0).numpy() * 255).astype("uint8")).save(tmp_path / name)
-    fast = ["--config", "light", "n_views=2", "refine_iterations=1", "score.generation.steps=2", "--quiet"]
+    fast = ["--config", "light", "n_views=2", "score.generation.steps=2", "--quiet"]
     rc = main(["estimate", str(tmp_path / "ref.png"), str(tmp_path / "query.png"), "--ref-elevation", "30", "--json",
                "backbone=zero123_xl", f"backbone.path={folder}", "backbone.device=cpu", *fast])
     assert rc == 0

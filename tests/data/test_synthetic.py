@@ -13,8 +13,8 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np
 import pytest
-import trimesh
 
+trimesh = pytest.importorskip("trimesh")
 pytest.importorskip("pyrender")
 
 from gen2sm.data import synthetic  # noqa: E402

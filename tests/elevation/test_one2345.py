@@ -46,6 +46,50 @@ def test_sampson_distance_is_zero_for_exact_matches_and_grows_with_noise():
     assert 0.3 < np.median(d) < 3.0  # a 3-px shift, partly along the epipolar line
 
 
+def test_sampson_distance_scores_many_matrices_and_a_degenerate_one_as_infinite():
+    X = _points()
+    P = hypothesis_poses(25.0)
+    x0, x2 = _project(K, P[0], X), _project(K, P[2], X) + np.array([0.0, 3.0])
+    F = fundamental_matrix(K, K, P[0], P[2])
+    one = sampson_distance(F, x0, x2)
+    many = sampson_distance(np.stack([F, -7.0 * F, np.zeros((3, 3))]), x0, x2)
+    assert many.shape == (3, len(X))
+    np.testing.assert_allclose(many[:2], [one, one], rtol=1e-12)  # the scale of F does not matter
+    assert np.isinf(many[2]).all()  # a zero F fits nothing: not a distance of 0
+
+
+def test_fundamental_matrix_refuses_two_cameras_with_one_centre():
+    P = hypothesis_poses(30.0)
+    with pytest.raises(ValueError, match="same centre"):
+        fundamental_matrix(K, K, P[0], P[0])
+    turned = P[0].copy()  # the same centre, looking elsewhere: a pure rotation has no epipolar geometry either
+    turned[:3, :3] = geometry.rotation_z(20.0).numpy() @ P[0][:3, :3]
+    turned[:3, 3] = turned[:3, :3] @ (P[0][:3, :3].T @ P[0][:3, 3])
+    with pytest.raises(ValueError, match="same centre"):
+        fundamental_matrix(K, K, P[0], turned)
+    with pytest.raises(ValueError, match="invertible"):
+        fundamental_matrix(np.zeros((3, 3)), K, P[0], P[2])
+
+
+def test_matches_that_fix_no_translation_score_the_cap_not_zero():
+    """A pair with one match, or with its constraints all parallel, has no translation hypothesis: uninformative."""
+    est = One2345Elevation(min_matches=1)  # cap: max_error = 2 px at 256 px
+    one = Matches([[100.0, 120.0]], [[110.0, 118.0]], [1.0])
+    assert est.error(30.0, {(0, 2): one, (0, 3): one}, [K] * 4, 256) == pytest.approx(4.0)
+    twice = Matches([[100.0, 120.0]] * 2, [[110.0, 118.0]] * 2, [1.0, 0.5])
+    assert est.error(30.0, {(0, 2): twice}, [K] * 4, 512) == pytest.approx(4.0)  # the cap scales with the size
+    assert _free_translation_F(K, K, np.eye(3), one, cap=2.0) is None
+
+
+def test_hypothesised_cameras_without_baseline_score_the_cap_not_zero():
+    """At elevation 90 the left and right views both sit at the pole: no epipolar geometry, not a perfect fit."""
+    rng = np.random.default_rng(0)
+    m = Matches(rng.uniform(50, 200, (20, 2)), rng.uniform(50, 200, (20, 2)), np.ones(20))
+    est = One2345Elevation(translation="hypothesis", elevation_range=(0.0, 90.0))
+    assert est.error(90.0, {(2, 3): m}, [K] * 4, 256) == pytest.approx(2.0)
+    assert est.error(80.0, {(2, 3): m}, [K] * 4, 256) < 2.0  # with a baseline the random matches fit somewhat
+
+
 @pytest.mark.parametrize("views", [4, 5])
 def test_only_the_true_elevation_explains_exact_matches(views):
     est = One2345Elevation(matcher="sift", repeats=1)
@@ -131,7 +175,7 @@ def test_estimator_estimates_unknown_elevations_and_records_them():
 
     with Renderer(load_mesh("procedural:200002"), size=128) as r:
         ref, query = load_view(r.render(37.0, 100.0)), load_view(r.render(30.0, 150.0))
-    base = ["backbone=oracle", "backbone.mesh=procedural:200002", "n_views=4", "search=grid", "score=one_side", "progress=false"]
+    base = ["backbone=oracle", "backbone.mesh=procedural:200002", "search=grid", "score=one_side", "progress=false"]
     with pytest.raises(ValueError, match="reference: the elevation of .* is unknown"):
         Gen2SM.from_config("light", base).prepare_reference(ref)
     est = Gen2SM.from_config("light", [*base, "elevation=one2345", "elevation.repeats=1"])

@@ -1,4 +1,4 @@
-"""The ceilings: non-learned predictors on held-out pairs, the depth carried through the look-at warp, the CLI."""
+"""The ceilings: non-learned predictors on held-out pairs, and the CLI."""
 
 import json
 
@@ -8,7 +8,8 @@ import torch
 
 pytest.importorskip("pyrender")
 
-from gen2sm.eval.ceilings import ceilings, pairs_of, prepare_view, rank1_rate, render_prepared  # noqa: E402
+from gen2sm.data.view_bank import render_prepared  # noqa: E402
+from gen2sm.eval.ceilings import ceilings, pairs_of, rank1_rate  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -19,30 +20,6 @@ def views():
 def test_rank1_shares_ties_so_a_blind_predictor_is_at_chance():
     mse = torch.tensor([[1.0, 2.0, 3.0], [2.0, 1.0, 3.0], [1.0, 1.0, 1.0], [1.0, 1.0, 2.0]])
     assert rank1_rate(mse) == pytest.approx((1 + 0 + 1 / 3 + 1 / 2) / 4)
-
-
-def test_the_depth_of_a_prepared_view_is_the_renders_surface():
-    from gen2sm.data.synthetic import Renderer, procedural_object
-
-    with Renderer(procedural_object(5), size=128) as r:
-        render = r.render(30.0, 60.0)
-    v = prepare_view(render, size=32)
-    assert v.depth.shape == (32, 32) and bool((v.depth[~v.mask] == 0).all()) and float((v.depth > 0).float().mean()) > 0.2
-    # lift the model pixels with the looked-at camera, then project them into the original render
-    ys, xs = torch.nonzero(v.depth > 0, as_tuple=True)
-    pix = torch.stack([xs.double(), ys.double(), torch.ones_like(xs, dtype=torch.float64)], -1)
-    cam = (pix @ torch.linalg.inv(v.K).T) * v.depth[ys, xs].double()[:, None]
-    world = (cam - v.pose[:3, 3]) @ v.pose[:3, :3]
-    P = torch.from_numpy(render.pose)
-    raw = world @ P[:3, :3].T + P[:3, 3]
-    K = torch.from_numpy(render.K)
-    u = (K[0, 0] * raw[:, 0] / raw[:, 2] + K[0, 2]).round().long().clamp(0, 127)
-    vv = (K[1, 1] * raw[:, 1] / raw[:, 2] + K[1, 2]).round().long().clamp(0, 127)
-    d = torch.from_numpy(render.depth)[vv, u].double()
-    ok = d > 0
-    assert float(ok.double().mean()) > 0.95
-    rel = ((raw[ok, 2] - d[ok]).abs() / d[ok]).median()
-    assert float(rel) < 0.01, float(rel)  # the same surface point, seen from the render's camera
 
 
 def test_geometry_orders_the_ceilings(views):
@@ -73,7 +50,7 @@ def test_the_diagnose_command_prints_the_ceilings(tmp_path, capsys):
 def test_the_camera_splat_predictor_is_the_pathway_and_reads_the_models_depth_network(tmp_path, capsys):
     from gen2sm.backbones.depth import DepthNet
     from gen2sm.backbones.pathways import depth_splat
-    from gen2sm.backbones.zero123_tiny import build_tiny_unet, save_tiny
+    from gen2sm.backbones.shipped import build_shipped_unet, save_shipped
     from gen2sm.cli import main
     from gen2sm.eval.ceilings import predict_x0
 
@@ -91,7 +68,7 @@ def test_the_camera_splat_predictor_is_the_pathway_and_reads_the_models_depth_ne
     splat = ("camera_rays", "camera_splat", "camera_film")
     from _tiny import SMALL
 
-    folder = save_tiny(tmp_path / "m", build_tiny_unet(0, pathways=splat, **SMALL), {"pathways": list(splat)}, depth_net=net)
+    folder = save_shipped(tmp_path / "m", build_shipped_unet(0, pathways=splat, **SMALL), {"pathways": list(splat)}, depth_net=net)
     assert main(["diagnose", str(folder), "--objects", "1", "--views", "2", "--predictor", "camera_splat", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert np.isfinite(out["rows"]["camera_splat"]["gap"]) and out["rows"]["camera_splat"]["pairs"] == 2

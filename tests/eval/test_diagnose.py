@@ -6,7 +6,7 @@ from _toy import ToyBackbone
 
 from gen2sm.backbones.base import Condition
 from gen2sm.eval.diagnose import bank_pairs, pose_sensitivity
-from gen2sm.training.data import ViewBank
+from gen2sm.data.view_bank import ViewBank
 
 
 class _ImageToy(ToyBackbone):

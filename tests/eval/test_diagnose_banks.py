@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from gen2sm.eval.diagnose import all_bank_pairs, bank_sensitivity, diagnose_objects, pose_sensitivity
-from gen2sm.training.data import ViewBank
+from gen2sm.data.view_bank import ViewBank
 
 
 def _bank():
@@ -25,9 +25,9 @@ def test_bank_sensitivity_uses_the_bank_viewpoints():
     from _tiny import small_unet
 
     from gen2sm.backbones.pixel import PixelBackbone
-    from gen2sm.backbones.zero123_tiny import TINY_SCHEDULER_CONFIG
+    from gen2sm.backbones.shipped import SHIPPED_SCHEDULER_CONFIG
 
-    bb = PixelBackbone(small_unet(), pathways=("camera_rays", "camera_warp", "camera_film"), scheduler_config=TINY_SCHEDULER_CONFIG)
+    bb = PixelBackbone(small_unet(), pathways=("camera_rays", "camera_warp", "camera_film"), scheduler_config=SHIPPED_SCHEDULER_CONFIG)
     bank = _bank()
     ci, ti = all_bank_pairs(bank)
     got = bank_sensitivity(bb, bank, ci, ti, timesteps=(400,), seed=3)

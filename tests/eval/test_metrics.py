@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import torch
 
 from gen2sm.eval.metrics import pose_metrics
 
@@ -57,3 +58,20 @@ def test_elevation_errors_skip_unknown_ones():
 def test_bad_input_is_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         pose_metrics(**kwargs)
+
+
+def test_random_azimuth_errors_on_the_equator_are_the_azimuth_gaps():
+    import numpy as np
+
+    from gen2sm import geometry
+    from gen2sm.eval.metrics import random_azimuth_errors
+
+    truth = geometry.relative_rotation(0.0, 0.0, 100.0)  # both cameras on the equator, the query 100° round
+    err = random_azimuth_errors(0.0, 0.0, truth, n_azimuths=360)
+    gap = np.abs((np.arange(360.0) - 100.0 + 180.0) % 360.0 - 180.0)
+    assert err.shape == (360,) and err.dtype == torch.float64
+    np.testing.assert_allclose(err.numpy(), gap, atol=1e-5)
+    # the guess is read as the estimator reads it: a look-at warp of the query moves every error alike
+    rect = geometry.relative_rotation(0.0, 4.0, 3.0)
+    tilted = random_azimuth_errors(0.0, 0.0, geometry.relative_rotation(0.0, 0.0, 100.0, None, rect), 360, None, rect)
+    np.testing.assert_allclose(tilted.numpy(), gap, atol=1e-5)

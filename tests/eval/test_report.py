@@ -68,3 +68,37 @@ def test_bad_results_are_named(tmp_path):
     bad.write_text(json.dumps({"kind": "header"}) + "\n")
     with pytest.raises(ValueError, match="no evaluated pair"):
         read_results(bad)
+
+
+def test_an_unfinished_last_line_is_skipped_with_a_warning_as_eval_skips_it(tmp_path, capsys):
+    from gen2sm.eval.runner import _read_lines, pair_key
+
+    p = _results(tmp_path / "r.jsonl", "r", [10.0, 80.0], ["x", "x"], [30, 90])
+    full = json.dumps({"kind": "pair", "object": "x", "reference_index": 0, "query_index": 2, "rotation_error": 5.0})
+    with open(p, "a") as f:
+        f.write(full[: len(full) // 2])  # the process died while writing its third pair
+    with pytest.warns(UserWarning, match=r"r.jsonl:4: skipped an unfinished last line"):
+        header, pairs = read_results(p)
+    eval_header, eval_pairs = _read_lines(p)  # what `gen2sm eval` resumes from
+    assert header == eval_header and [pair_key(r) for r in pairs] == [pair_key(r) for r in eval_pairs] == [("x", 0, 0), ("x", 0, 1)]
+    with pytest.warns(UserWarning, match="unfinished last line"):
+        assert main(["report", str(p), "--out", str(tmp_path / "rep")]) == 0
+    assert "| r | 1 | 2 |" in capsys.readouterr().out
+
+
+def test_a_bad_line_that_is_not_an_unfinished_last_one_is_refused(tmp_path):
+    from gen2sm.eval.runner import _read_lines
+
+    p = _results(tmp_path / "r.jsonl", "r", [10.0, 80.0], ["x", "x"], [30, 90])
+    lines = p.read_text().splitlines()
+    p.write_text("\n".join([lines[0], lines[1][:20], lines[2]]) + "\n")  # cut in the middle of the file
+    for read in (read_results, _read_lines):
+        with pytest.raises(ValueError, match=r"r.jsonl:2: not a JSON line"):
+            read(p)
+    p.write_text("\n".join(lines[:2]) + "\n" + lines[2][:20] + "\n")  # a bad last line that has its newline: not cut mid-write
+    for read in (read_results, _read_lines):
+        with pytest.raises(ValueError, match=r"r.jsonl:3: not a JSON line"):
+            read(p)
+    p.write_text("\n".join(lines[:2]) + "\n[1, 2]\n")
+    with pytest.raises(ValueError, match=r"r.jsonl:3: not a JSON object"):
+        read_results(p)

@@ -21,6 +21,7 @@ FAST = ["backbone=oracle", "score=one_side", "search=grid", "backbone.render_siz
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
+    pytest.importorskip("pyrender")
     from gen2sm.data.folder import render_folder_dataset
 
     root = tmp_path_factory.mktemp("eval") / "data"
@@ -62,6 +63,28 @@ def test_rerun_skips_finished_pairs_and_refuses_another_config(dataset, tmp_path
         run_eval(dataset, out, "light", [*FAST, "score.n_samples=2"], limit=3, progress=False)
     with pytest.raises(ValueError, match="another settings"):
         run_eval(dataset, out, "light", FAST, limit=4, progress=False)
+
+
+def test_the_oracle_reads_the_viewpoints_from_the_dataset_when_the_images_carry_none(dataset, tmp_path):
+    import shutil
+
+    from PIL import Image
+
+    from gen2sm.images import read_image
+
+    plain = tmp_path / "plain" / "procedural_300101"
+    shutil.copytree(dataset / "procedural_300101", plain)
+    for png in sorted((plain / "images").glob("*.png")):
+        with Image.open(png) as img:
+            pixels = np.asarray(img.convert("RGB"))
+        Image.fromarray(pixels).save(png)  # the pixels alone: no gen2sm metadata chunk
+        assert read_image(png)[2] == {}
+    with_meta = _lines(run_eval(dataset / "procedural_300101", tmp_path / "meta.jsonl", "light", FAST, progress=False))[1:]
+    without = _lines(run_eval(plain, tmp_path / "plain.jsonl", "light", FAST, progress=False))[1:]
+    assert [pair_key(r) for r in without] == [pair_key(r) for r in with_meta] and len(without) == 4
+    for a, b in zip(with_meta, without):  # poses.json alone gives the oracle what the PNG metadata gave it
+        assert b["rotation_error"] < 5.0 and b["rotation_error"] == pytest.approx(a["rotation_error"], abs=1e-3)
+        assert abs(b["elevation_error"]) < 1e-3
 
 
 def test_sigkill_halfway_then_rerun_loses_and_duplicates_nothing(dataset, tmp_path):
@@ -165,3 +188,17 @@ def test_forty_oracle_pairs_through_eval_sigkill_and_report(tmp_path):
     assert len(keys) == len(set(keys)) == len(rows) == 40
     assert main(["report", str(out), "--out", str(tmp_path / "rep")]) == 0
     assert np.median([r["rotation_error"] for r in rows]) < 3.0
+
+
+def test_a_complete_last_line_missing_only_its_newline_is_kept_not_cut(tmp_path):
+    """A kill between a pair's JSON and its newline: the pair is done (the resume counts it), so it stays."""
+    from gen2sm.eval.results import read_result_lines
+    from gen2sm.eval.runner import _drop_torn_tail
+
+    shard = tmp_path / "rank0.jsonl"
+    shard.write_text('{"kind": "header"}\n{"kind": "pair", "object": "a", "reference_index": 0, "query_index": 1}')
+    _drop_torn_tail(shard)
+    assert shard.read_text().endswith("}\n") and [r["kind"] for _, r in read_result_lines(shard).rows] == ["header", "pair"]
+    shard.write_text('{"kind": "header"}\n{"kind": "pair", "obj')  # killed mid-write: cut
+    _drop_torn_tail(shard)
+    assert shard.read_text() == '{"kind": "header"}\n'

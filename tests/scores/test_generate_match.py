@@ -5,8 +5,8 @@ import torch
 from _tiny import small_unet
 from _toy import ToyBackbone, toy_view
 
-from gen2sm.backbones.zero123 import Zero123Backbone
-from gen2sm.backbones.zero123_tiny import TINY_SCHEDULER_CONFIG
+from gen2sm.backbones.pixel import PixelBackbone
+from gen2sm.backbones.shipped import SHIPPED_SCHEDULER_CONFIG
 from gen2sm.config import compose
 from gen2sm.scores import GenerateMatchScore
 from gen2sm.search import GridSearch
@@ -27,7 +27,7 @@ def test_the_truth_minimises_the_loss_of_an_exact_generator():
 
 
 def test_candidates_share_the_start_noise_and_are_not_differentiable():
-    bb = Zero123Backbone(small_unet(), None, None, None, pathways=("camera_rays", "camera_warp", "camera_film"), scheduler_config=TINY_SCHEDULER_CONFIG)
+    bb = PixelBackbone(small_unet(), pathways=("camera_rays", "camera_warp", "camera_film"), scheduler_config=SHIPPED_SCHEDULER_CONFIG)
     score = GenerateMatchScore(steps=2, guidance=1.0)
     ref, q = toy_view(30.0, 0.0), toy_view(40.0, 90.0)
     state = score.prepare_reference(bb, ref, 30.0)

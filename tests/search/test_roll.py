@@ -1,9 +1,9 @@
 """The roll search: a coarse roll grid, a joint CMA-ES over (elevation, azimuth, roll), then the refinement."""
 
 import pytest
-from _toy import Quadratic
+from _toy import Quadratic, single_start_trust
 
-from gen2sm.search import Candidate, Chain, GridSearch, RollSearch, TrustRegionRefine
+from gen2sm.search import Candidate, Chain, GridSearch, RollSearch
 from gen2sm.search.base import Evaluation, SearchResult
 
 
@@ -29,7 +29,7 @@ def test_roll_search_finds_roll_and_viewpoint():
         made.append(rho)
         return RolledQuadratic(rho, e0=33.0, a0=101.0, a=1e-2, b=1e-2, coupling=1.5)
 
-    search = Chain([GridSearch(azimuth_rounds=((-30.0, -15.0, 15.0, 30.0),)), TrustRegionRefine(iterations=25)])
+    search = Chain([GridSearch(azimuth_rounds=((-30.0, -15.0, 15.0, 30.0),)), single_start_trust(iterations=25)])
     res = RollSearch(range=(-45.0, 45.0), step=15.0, iterations=15).run(objective_for, search, Candidate(30.0))
     assert res.roll == pytest.approx(-17.0, abs=0.5)
     assert res.elevation == pytest.approx(33.0, abs=0.2) and res.azimuth == pytest.approx(101.0, abs=0.3)
@@ -45,13 +45,13 @@ def test_roll_search_rows_add_up_and_is_deterministic():
         objectives.append(RolledQuadratic(rho))
         return objectives[-1]
 
-    search = Chain([GridSearch(), TrustRegionRefine()])
+    search = Chain([GridSearch(), single_start_trust()])
     settings = dict(step=45.0, iterations=2, popsize=4, keep=2, separation=0.0, extra_iterations=2)
     res = RollSearch(**settings).run(objective_for, search, Candidate(30.0))
     assert res.rows == sum(o.rows for o in objectives) > 0  # every start, the extra generations and the refinement
     again = RollSearch(**settings).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
     assert (again.roll, again.elevation, again.azimuth) == (res.roll, res.elevation, res.azimuth)
-    no_joint = RollSearch(step=45.0, iterations=0).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+    no_joint = RollSearch(step=45.0, iterations=0, keep=1, extra_iterations=0).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
     assert no_joint.roll in RollSearch(step=45.0).coarse_rolls
 
 
@@ -75,9 +75,9 @@ def test_coarse_rolls_and_bad_settings():
 
 
 def test_keep_starts_the_joint_search_from_several_rolls():
-    search = Chain([GridSearch(), TrustRegionRefine()])
+    search = Chain([GridSearch(), single_start_trust()])
     def joint_evaluations(**kw):
-        res = RollSearch(step=45.0, iterations=2, popsize=4, keep=2, **kw).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+        res = RollSearch(**{"step": 45.0, "iterations": 2, "popsize": 4, "keep": 2, "extra_iterations": 0, **kw}).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
         return len([e for e in res.trace if ":cma:" in e.stage])
 
     assert joint_evaluations(separation=0.0) == 2 * 2 * 4  # two joint runs of 2 x 4

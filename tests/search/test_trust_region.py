@@ -4,7 +4,7 @@ import math
 
 import pytest
 import torch
-from _toy import Quadratic
+from _toy import Quadratic, single_start_trust
 
 from gen2sm.search import Bounds, Candidate, Chain, GridSearch, TrustRegionRefine
 
@@ -12,21 +12,21 @@ from gen2sm.search import Bounds, Candidate, Chain, GridSearch, TrustRegionRefin
 @pytest.mark.parametrize("scale", [1e-8, 1.0, 1e6])
 def test_converges_whatever_the_loss_scale(scale):
     f = Quadratic(e0=33.3, a0=101.7, a=scale, b=scale)
-    res = TrustRegionRefine(iterations=20).run(f, Candidate(30.0, 97.0))
+    res = single_start_trust(iterations=20).run(f, Candidate(30.0, 97.0))
     assert res.elevation == pytest.approx(33.3, abs=0.1) and res.azimuth == pytest.approx(101.7, abs=0.1)
 
 
 def test_identical_path_at_two_loss_scales():
     paths = []
     for scale in (1e-6, 1e3):
-        res = TrustRegionRefine(iterations=10).run(Quadratic(e0=40.0, a0=50.0, a=scale, b=3 * scale), Candidate(35.0, 45.0))
+        res = single_start_trust(iterations=10).run(Quadratic(e0=40.0, a0=50.0, a=scale, b=3 * scale), Candidate(35.0, 45.0))
         paths.append([(round(e.elevation, 9), round(e.azimuth, 9)) for e in res.trace])
     assert paths[0] == paths[1]
 
 
 def test_steps_are_bounded_and_never_uphill():
     f = Quadratic(e0=80.0, a0=300.0, a=1e-4, b=1e-4)
-    r = TrustRegionRefine(iterations=12, step=2.0, max_step=5.0)
+    r = single_start_trust(iterations=12, step=2.0, max_step=5.0)
     res = r.run(f, Candidate(10.0, 0.0))
     accepted = [e for e in res.trace]
     best = math.inf
@@ -42,7 +42,7 @@ def test_steps_are_bounded_and_never_uphill():
 
 
 def test_elevation_stays_in_bounds():
-    res = TrustRegionRefine(iterations=10).run(Quadratic(e0=80.0, a0=0.0), Candidate(55.0, 0.0), Bounds((-10.0, 60.0)))
+    res = single_start_trust(iterations=10).run(Quadratic(e0=80.0, a0=0.0), Candidate(55.0, 0.0), Bounds((-10.0, 60.0)))
     assert res.elevation <= 60.0
 
 
@@ -64,15 +64,15 @@ def test_grid_alternatives_let_the_refinement_find_the_second_basin():
     grid = GridSearch(keep=2, separation=60.0, azimuth_rounds=())  # coarse 45° grid only: 45° beats 225° there
     coarse = grid.run(f, Candidate(30.0))
     assert coarse.azimuth == pytest.approx(45.0) and coarse.alternatives and coarse.alternatives[0][1] == pytest.approx(225.0)
-    one = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=10, starts=1)]).run(f, Candidate(30.0))
-    two = Chain([GridSearch(keep=2, azimuth_rounds=()), TrustRegionRefine(iterations=20, starts=2)]).run(f, Candidate(30.0))  # 10 tries each
+    one = Chain([GridSearch(keep=2, azimuth_rounds=()), single_start_trust(iterations=10, starts=1)]).run(f, Candidate(30.0))
+    two = Chain([GridSearch(keep=2, azimuth_rounds=()), single_start_trust(iterations=20, starts=2)]).run(f, Candidate(30.0))  # 10 tries each
     assert one.azimuth == pytest.approx(41.0, abs=0.5) and two.azimuth == pytest.approx(205.0, abs=0.5)
 
 
 def test_term_stride_uses_every_other_term_and_one_evaluation_per_try():
     full, half = Quadratic(e0=33.0, a0=101.0, n_terms=8), Quadratic(e0=33.0, a0=101.0, n_terms=8)
-    r_full = TrustRegionRefine(iterations=6).run(full, Candidate(30.0, 97.0))
-    r_half = TrustRegionRefine(iterations=6, term_stride=2).run(half, Candidate(30.0, 97.0))
+    r_full = single_start_trust(iterations=6).run(full, Candidate(30.0, 97.0))
+    r_half = single_start_trust(iterations=6, term_stride=2).run(half, Candidate(30.0, 97.0))
     assert all(c["terms"] == [0, 2, 4, 6] for c in half.calls)
     assert len(full.calls) == 1 + 6  # a start and one loss-and-gradient evaluation per try
     assert half.rows * 2 == full.rows and r_half.rows * 2 == r_full.rows
@@ -83,10 +83,10 @@ def test_steps_are_arcs_on_the_sphere():
     # at 60 degrees elevation an azimuth-only gradient turns twice as many azimuth degrees as at 0
     at = {}
     for el in (0.0, 60.0):
-        res = TrustRegionRefine(iterations=1, step=2.0, sphere_metric=True).run(Quadratic(e0=el, a0=150.0, a=1.0, b=1e-4), Candidate(el, 100.0))
+        res = single_start_trust(iterations=1, step=2.0, sphere_metric=True).run(Quadratic(e0=el, a0=150.0, a=1.0, b=1e-4), Candidate(el, 100.0))
         at[el] = res.trace[1].azimuth - 100.0
     assert at[0.0] == pytest.approx(2.0) and at[60.0] == pytest.approx(4.0)
-    plain = TrustRegionRefine(iterations=1, step=2.0, sphere_metric=False).run(Quadratic(e0=60.0, a0=150.0, a=1.0, b=1e-4), Candidate(60.0, 100.0))
+    plain = single_start_trust(iterations=1, step=2.0, sphere_metric=False).run(Quadratic(e0=60.0, a0=150.0, a=1.0, b=1e-4), Candidate(60.0, 100.0))
     assert plain.trace[1].azimuth - 100.0 == pytest.approx(2.0)
 
 
@@ -104,14 +104,14 @@ def test_alternatives_far_worse_than_the_start_are_not_refined():
     f = TwoBasins()
     grid = GridSearch(keep=2, azimuth_rounds=())
     never_stop = dict(iterations=10, starts=2, min_step=1e-12)  # every try is spent
-    pruned = Chain([grid, TrustRegionRefine(alternative_ratio=1.01, **never_stop)]).run(f, Candidate(30.0))
+    pruned = Chain([grid, single_start_trust(alternative_ratio=1.01, **never_stop)]).run(f, Candidate(30.0))
     assert [e.stage for e in pruned.trace if e.stage.startswith("trust:1:")] == ["trust:1:start"]
     assert sum(e.stage.startswith("trust:0:") for e in pruned.trace) == 1 + 10  # its share went to the first start
-    both = Chain([grid, TrustRegionRefine(**never_stop)]).run(f, Candidate(30.0))
+    both = Chain([grid, single_start_trust(**never_stop)]).run(f, Candidate(30.0))
     # the chosen start may use all but 10 // 3 = 3 tries, the other gets the rest
     assert [sum(e.stage.startswith(f"trust:{i}:") for e in both.trace) for i in (0, 1)] == [1 + 7, 1 + 3]
     # a start that stops early (converged: its radius fell below min_step) leaves its tries to the next
-    early = Chain([grid, TrustRegionRefine(iterations=10, starts=2)]).run(f, Candidate(30.0))
+    early = Chain([grid, single_start_trust(iterations=10, starts=2)]).run(f, Candidate(30.0))
     first, second = (sum(e.stage.startswith(f"trust:{i}:") and not e.stage.endswith("start") for e in early.trace) for i in (0, 1))
     assert first < 7 and second == 10 - first
 
@@ -129,7 +129,7 @@ def test_a_rejected_try_restarts_the_model_from_steepest_descent(reset):
     # second try steps exactly down the gradient at the start, by the narrowed radius (0.25 x 4 = 1 degree)
     f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
     start = (29.0, 101.3)
-    res = TrustRegionRefine(iterations=6, step=4.0, shrink=0.25, reset_cos=reset).run(f, Candidate(*start))
+    res = single_start_trust(iterations=6, step=4.0, shrink=0.25, reset_cos=reset).run(f, Candidate(*start))
     (s1, s2), tries = _first_steps(res, start)
     assert tries[0].loss > res.trace[0].loss and math.hypot(*s1) == pytest.approx(4.0)  # rejected
     c = math.cos(math.radians(start[0]))
@@ -146,7 +146,7 @@ def test_the_reset_changes_nothing_when_no_try_is_rejected():
     f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
     paths = []
     for reset in (1.0, 0.0):
-        res = TrustRegionRefine(iterations=9, reset_cos=reset).run(f, Candidate(22.0, 93.0))
+        res = single_start_trust(iterations=9, reset_cos=reset).run(f, Candidate(22.0, 93.0))
         assert all(b.loss < a.loss for a, b in zip(res.trace, res.trace[1:]))  # every try accepted
         paths.append([(e.elevation, e.azimuth) for e in res.trace])
     assert paths[0] == paths[1]
@@ -157,7 +157,7 @@ def test_a_rejected_step_close_to_steepest_descent_keeps_the_model():
     # keeps the model, whose update from the rejected try bends the second step
     f = Quadratic(e0=30.0, a0=100.0, a=1e-4, b=3e-3)
     start = (29.0, 101.3)
-    paths = [[(e.elevation, e.azimuth) for e in TrustRegionRefine(iterations=6, step=4.0, reset_cos=r).run(f, Candidate(*start)).trace]
+    paths = [[(e.elevation, e.azimuth) for e in single_start_trust(iterations=6, step=4.0, reset_cos=r).run(f, Candidate(*start)).trace]
              for r in (0.0, 0.5, 0.99, 1.0)]
     assert paths[0] == paths[1] == paths[2] != paths[3]
 

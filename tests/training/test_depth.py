@@ -54,7 +54,8 @@ def test_training_fits_the_depth_of_synthetic_shapes():
 
 def test_the_predicted_depth_splat_needs_a_network():
     pytest.importorskip("pyrender")
-    from gen2sm.eval.ceilings import ceilings, pairs_of, render_prepared
+    from gen2sm.data.view_bank import render_prepared
+    from gen2sm.eval.ceilings import ceilings, pairs_of
 
     views = render_prepared(["procedural:100000"], 2, seed=123)
     with pytest.raises(ValueError, match="depth network"):

@@ -7,31 +7,17 @@ import torch
 
 pytest.importorskip("pyrender")
 
-from gen2sm.backbones.zero123_tiny import load_tiny  # noqa: E402
-from gen2sm.training.data import PairSampler, ViewBank, render_view_bank  # noqa: E402
+from gen2sm.backbones.shipped import load_shipped  # noqa: E402
+from gen2sm.data.view_bank import render_view_bank  # noqa: E402
+from gen2sm.training.data import PairSampler  # noqa: E402
 from gen2sm.training.train import load_config, main  # noqa: E402
 
-CONFIG = "configs/train/zero123_tiny.yaml"
+CONFIG = "configs/train/shipped_warp.yaml"
 
 
 @pytest.fixture(scope="module")
 def bank():
     return render_view_bank(["procedural:0", "procedural:1"], 5, seed=3, progress=False)
-
-
-def test_bank_holds_prepared_views_and_round_trips(bank, tmp_path):
-    assert len(bank) == 10 and bank.images.shape == (10, 3, 32, 32) and bank.images.dtype == torch.float16
-    assert bank.objects == ["procedural:0", "procedural:1"] and bank.object_index.tolist() == [0] * 5 + [1] * 5
-    assert float(bank.elevation.min()) >= -6.0 and float(bank.elevation.max()) <= 86.0
-    # generation framing is the 220/256 thumbnail: more white border than the score framing
-    assert float(bank.generation_images.float().mean()) > float(bank.images.float().mean())
-    path = bank.save(tmp_path / "b.safetensors")
-    back = ViewBank.load(path)
-    assert back.objects == bank.objects and torch.equal(back.images, bank.images) and torch.equal(back.azimuth, bank.azimuth)
-    sub = bank.subset([1])
-    assert sub.objects == ["procedural:1"] and len(sub) == 5 and sub.object_index.tolist() == [0] * 5
-    again = render_view_bank(["procedural:0"], 5, seed=3, progress=False)
-    assert torch.equal(again.images, bank.images[:5])  # deterministic
 
 
 def test_pairs_are_two_views_of_one_object_with_their_delta(bank):
@@ -65,7 +51,7 @@ def test_training_runs_resumes_and_exports_a_loadable_model(tmp_path):
     diag = [json.loads(line) for line in (run / "diagnostics.jsonl").read_text().splitlines()]
     assert [d["step"] for d in diag[:3]] == [2, 4, 6] and diag[-1]["stage"] == 2  # switched at step 4
     assert "gap" in diag[0]["core_heldout"] and (run / "samples" / "step000002.png").is_file()
-    model = load_tiny(out)
+    model = load_shipped(out)
     info = json.loads((out / "gen2sm.json").read_text())
     assert info["training"]["steps"] == 6 and info["latent"] == "pixel" and (out / "training.png").is_file()
     assert model.capabilities.latent_shape == (3, 32, 32)
@@ -104,13 +90,13 @@ def test_splat_training_warm_starts_and_ships_its_depth_network(tmp_path):
 
     source = tiny_folder(tmp_path)  # rays + warp + film, the small fixture's body
     depth = DepthNet((8, 8, 8)).save(tmp_path / "depth")
-    out = main("configs/train/zero123_tiny_splat.yaml",
+    out = main("configs/train/shipped.yaml",
                [*_overrides(tmp_path, 4), f"init_from={source}", f"depth_net={depth}", "curriculum.timesteps=[400,600]"])
     info = json.loads((out / "gen2sm.json").read_text())
     assert sorted(info["pathways"]) == ["camera_film", "camera_rays", "camera_splat"] and (out / "depth" / "model.safetensors").is_file()
     diag = [json.loads(line) for line in (tmp_path / "run" / "diagnostics.jsonl").read_text().splitlines()]
     assert all(d["stage"] == 2 for d in diag)  # start_stage 2: straight to the wide set
-    model = load_tiny(out)
+    model = load_shipped(out)
     assert isinstance(model.depth_net, DepthNet) and model.unet.config.in_channels == 18
     # the depth network was trained end to end: it moved away from its start
     start = DepthNet.from_pretrained(depth)

@@ -4,7 +4,7 @@
 _target_: gen2sm.elevation.One2345Elevation
 matcher: sift          # sift (OpenCV, no weights) or loftr (kornia; needs matcher_weights=PATH)
 matcher_weights: null
-matcher_options: {}
+matcher_options: null  # more keyword arguments of the matcher, e.g. {ratio: 0.8}
 offset: 10.0
 repeats: 4             # independent generations (a deterministic backbone such as the oracle needs 1)
 steps: 50

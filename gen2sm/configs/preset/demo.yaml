@@ -9,5 +9,4 @@ defaults:
 n_views: 8
 n_samples: 2
 n_samples_refine: 2
-refine_iterations: 4
 timestep_range: ${gen2sm.model_timestep_range:${oc.select:backbone.path,null}}

@@ -6,7 +6,6 @@ defaults:
 # Its loss valleys run diagonally in (elevation, azimuth), so it brings search=grid_cma_trust (a local
 # CMA-ES between the grid and the bounded refinement; benchmarks/oracle_accuracy.py) unless a
 # search=... is named.
-refine_lr: 89600.0   # for an SGD search: the official 1400 x 64, one residual instead of the 64 of a two-side step (OneSideScore docstring)
 score:
   _target_: gen2sm.scores.OneSideScore
   n_samples: ${n_samples}

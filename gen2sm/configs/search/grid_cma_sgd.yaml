@@ -1,6 +1,9 @@
 # Official coarse-to-fine grid, then a local CMA-ES around its result, then SGD refinement.
 # The local CMA-ES follows loss valleys that run diagonally in (elevation, azimuth), which the
 # grid's axis-aligned rounds and a few SGD steps do not (seen with the one-side score).
+defaults:
+  - _self_
+  - stage/sgd@strategies.sgd   # the SGD stage (search/stage/sgd.yaml), after the stages above
 _target_: gen2sm.search.Chain
 strategies:
   grid:
@@ -13,12 +16,3 @@ strategies:
     sigma: 8.0
     stds: [1.0, 1.0]
     seed: 1
-  sgd:
-    _target_: gen2sm.search.SGDRefine
-    iterations: ${refine_iterations}
-    lr: ${refine_lr}
-    lr_radius: 1.0
-    decay: 0.5
-    decay_interval: 2
-    interval: 2
-    max_step: null

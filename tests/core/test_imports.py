@@ -82,6 +82,53 @@ def test_no_import_cycle_between_gen2sm_modules():
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
+#: the layers of gen2sm's subpackages: these three never import the two runners above them
+_LOWER, _UPPER = ("data", "scores", "backbones"), ("eval", "training")
+
+
+def _package(module: str) -> str:
+    """The unit of the package-level graph: a subpackage's or a top-level module's name (``gen2sm.data.x`` -> ``data``)."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def _package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """Subpackage (or top-level module) -> the others it imports, from the module graph."""
+    out: dict[str, set[str]] = {}
+    for module, targets in graph.items():
+        src = _package(module)
+        out.setdefault(src, set()).update(_package(t) for t in targets if _package(t) != src)
+    for targets in list(out.values()):
+        for t in targets:
+            out.setdefault(t, set())
+    return out
+
+
+def _layer_violations(packages: dict[str, set[str]]) -> list[str]:
+    """Arrows from the lower layers (``data``, ``scores``, ``backbones``) up to ``eval`` or ``training``, and eval -> training."""
+    bad = [f"{a} -> {b}" for a in _LOWER for b in sorted(packages.get(a, ())) if b in _UPPER]
+    return bad + (["eval -> training"] if "training" in packages.get("eval", ()) else [])
+
+
+def test_the_package_checks_find_cycles_and_upward_arrows():
+    modules = {"gen2sm.eval.a": {"gen2sm.training.b"}, "gen2sm.training.b": {"gen2sm.eval.c", "gen2sm.data.d"},
+               "gen2sm.eval.c": set(), "gen2sm.data.d": {"gen2sm.backbones.e"}, "gen2sm.backbones.e": {"gen2sm.eval.c"}}
+    packages = _package_graph(modules)
+    assert packages == {"eval": {"training"}, "training": {"eval", "data"}, "data": {"backbones"}, "backbones": {"eval"}}
+    assert _cycle(packages) == ["backbones", "eval", "training", "data", "backbones"]
+    assert _layer_violations(packages) == ["backbones -> eval", "eval -> training"]
+
+
+def test_no_import_cycle_between_gen2sm_subpackages_and_layers_point_down():
+    packages = _package_graph(_edges(_modules()))
+    assert {"data", "eval", "training", "backbones", "scores"} <= packages.keys()
+    assert "data" in packages["eval"] and "data" in packages["training"]
+    cycle = _cycle(packages)
+    assert cycle is None, "package import cycle: " + " -> ".join(cycle)
+    bad = _layer_violations(packages)
+    assert not bad, f"imports up the layers (data, scores, backbones < eval, training; eval does not import training): {bad}"
+
+
 def test_every_module_imports_alone_in_topological_order():
     graph = _edges(_modules())
     order: list[str] = []

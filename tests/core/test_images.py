@@ -1,7 +1,8 @@
 """Tests of gen2sm.images: load_view, View, look_at_warp, score_image, generation_thumbnail, read_image.
 
 All inputs are small synthetic numpy pictures (a coloured rectangle or disc on white); expected
-values are derived from the spec (``official-code.md`` §2.5, §4) and computed independently here.
+values are derived from the official Gen2SM code's preparation rules (look-at rotation, warp, the
+two framings) and computed independently here.
 """
 
 from __future__ import annotations
@@ -707,7 +708,8 @@ class TestLookAtWarp:
         a = picture(h=200, w=240, box=(150, 20, 209, 69))
         m = (a <= 250).any(-1)
         K = default_K(240, 200)
-        warp, wmask, rect, bbox = look_at_warp(a, m, K)
+        look = look_at_warp(a, m, K)
+        warp, wmask, rect, bbox = look.warp, look.warp_mask, look.rect, look.bbox
         S = int(max(209 - 150, 69 - 20) * 1.1)
         assert warp.shape == (S, S, 3) and warp.dtype == np.uint8
         assert wmask.shape == (S, S)
@@ -717,14 +719,15 @@ class TestLookAtWarp:
     def test_margin(self):
         a = picture(h=200, w=240, box=(70, 50, 169, 149))
         m = (a <= 250).any(-1)
-        warp, *_ = look_at_warp(a, m, default_K(240, 200), margin=0.25)
+        warp = look_at_warp(a, m, default_K(240, 200), margin=0.25).warp
         assert warp.shape[0] == int(99 * 1.5)
 
     def test_homography_matches_spec(self):
         # H = K_new R K^-1, K_new = [[f_new, 0, S/2], [0, f_new, S/2]], f_new = sqrt(|d|^2 + f^2) * S / s_obj
         a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
         K = np.array([[300.0, 0.0, 118.0], [0.0, 300.0, 103.0], [0.0, 0.0, 1.0]])
-        warp, wmask, rect, bbox = look_at_warp(a, m, K)
+        look = look_at_warp(a, m, K)
+        warp, wmask = look.warp, look.warp_mask
         x1, y1, x2, y2 = own_bbox(m)
         s_obj = max(x2 - x1, y2 - y1) * 1.1
         S = int(s_obj)
@@ -749,7 +752,8 @@ class TestLookAtWarp:
         # the official rotation uses the mean focal (fx + fy) / 2, the homography the true K^-1
         a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
         K = np.array([[300.0, 0.0, 118.0], [0.0, 310.0, 103.0], [0.0, 0.0, 1.0]])
-        warp, wmask, rect, bbox = look_at_warp(a, m, K)
+        look = look_at_warp(a, m, K)
+        wmask, bbox = look.warp_mask, look.bbox
         x1, y1, x2, y2 = bbox
         s_obj = max(x2 - x1, y2 - y1) * 1.1
         S = int(s_obj)
@@ -761,12 +765,28 @@ class TestLookAtWarp:
         own_mask = cv2.warpPerspective(m.astype(np.uint8), Hm, (S, S), flags=cv2.INTER_NEAREST)
         assert (own_mask != wmask).mean() < 0.002
 
+    def test_the_look_at_names_its_cameras(self):
+        a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
+        K = np.array([[300.0, 0.0, 118.0], [0.0, 300.0, 103.0], [0.0, 0.0, 1.0]])
+        own = look_at_warp(a, m, K)
+        S = own.warp.shape[0]
+        assert own.warp_mask.shape == (S, S) and own.K[0, 2] == own.K[1, 2] == S / 2
+        np.testing.assert_array_equal(own.K_source, K)  # no roll: the look-at starts from the given camera
+        sized = images.look_at_warp_and_camera(a, m, K, size=64)
+        np.testing.assert_array_equal(sized.warp, own.warp)
+        np.testing.assert_allclose(sized.K[:2], own.K[:2] * 64 / S, rtol=1e-15)
+        rolled = images.look_at_warp_and_camera(a, m, K, roll=90.0)
+        assert rolled.K_source.shape == (3, 3) and rolled.K_source[0, 2] > K[0, 2]  # the turned camera's canvas
+        with pytest.raises(AttributeError):
+            own.warp = None
+
     def test_outside_mask_white(self):
         rng = np.random.default_rng(3)
         a = rng.integers(0, 200, size=(120, 140, 3), dtype=np.uint8)
         m = np.zeros((120, 140), bool)
         m[30:90, 40:100] = True
-        warp, wmask, _, _ = look_at_warp(a, m, default_K(140, 120))
+        look = look_at_warp(a, m, default_K(140, 120))
+        warp, wmask = look.warp, look.warp_mask
         far = ~dilate(wmask.astype(bool), 2)
         assert far.sum() > 50
         assert (warp[far] == 255).all()

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-HERE = os.path.join(os.path.dirname(__file__), "..", "benchmarks")
+HERE = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks")
 
 
 def load(name):
@@ -24,7 +24,7 @@ def test_score_throughput(capsys):
 def test_gpu_timing_smoke(capsys):
     load("gpu_timing").main(
         ["--size", "tiny", "--device", "cpu", "--dtype", "float32", "--queries", "1", "--presets", "light", "--",
-         "n_views=2", "refine_iterations=1", "score.generation.steps=2"]
+         "n_views=2", "score.generation.steps=2"]
     )
     out = capsys.readouterr().out
     assert "s/query" in out and "light" in out
@@ -91,3 +91,13 @@ def test_accuracy_benchmark_no_elevations_mode(tmp_path, capsys):
                            "--strengths", "0", "--methods", "one_side", "--no-elevations", "--out", str(tmp_path)])
     runs = json.loads((tmp_path / "results.json").read_text())
     assert runs["meta"]["args"]["no_elevations"] is True and set(runs["runs"]) == {"d0/one_side"}
+
+
+def test_upright_readings_grow_apart_off_centre(capsys):
+    mod = load("upright_readings")
+    gaps, offsets = mod.readings_gap(boxes=200, seed=1)
+    assert gaps.min() >= 0.0 and gaps.max() < 45.0
+    near, far = gaps[offsets < 0.25], gaps[offsets >= 0.5]
+    assert near.size and far.size and float(sum(far) / far.size) > 2 * float(sum(near) / near.size)
+    mod.main(["--boxes", "50"])
+    assert "median" in capsys.readouterr().out

@@ -7,19 +7,11 @@ import pytest
 from _toy import ToyBackbone, toy_view
 
 from gen2sm import Gen2SM
-from gen2sm.config import CONFIG_DIR, available, compose, instantiate_node
+from gen2sm.config import compose, instantiate_node
 from gen2sm.scores import OneSideScore, Score, TwoSideScore
 from gen2sm.search import Chain, CMASearch, GridSearch, SearchStrategy, SGDRefine
 
-EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "examples", "plugins")
-
-
-def test_shipped_configs_exist():
-    assert {"paper", "light"} <= set(available("preset"))
-    assert {"two_side", "two_side_paper", "one_side"} <= set(available("score"))
-    assert {"grid_sgd", "grid_paper_sgd", "cma_sgd", "grid_cma_sgd", "grid"} <= set(available("search"))
-    assert {"oracle", "zero123_105000", "zero123_165000", "zero123_xl", "stable_zero123", "tiny_random"} <= set(available("backbone"))
-    assert (CONFIG_DIR / "gen2sm.yaml").is_file()
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "plugins")
 
 
 def test_paper_preset_is_the_official_default():
@@ -38,23 +30,26 @@ def test_paper_preset_is_the_official_default():
 
 
 def test_light_preset_and_overrides_reach_the_objects():
-    cfg = compose("light", ["score.n_samples=3", "n_views=16", "search=cma_sgd", "refine_lr=10"])
+    cfg = compose("light", ["score.n_samples=3", "n_views=16", "search=cma_sgd", "search.strategies.sgd.lr=10",
+                            "search.strategies.sgd.iterations=3"])
     score = instantiate_node(cfg, "score", Score)
     search = instantiate_node(cfg, "search", SearchStrategy)
     assert (score.n_views, score.n_samples, score.n_samples_refine) == (16, 3, 1)
     assert isinstance(search.strategies[0], CMASearch) and search.strategies[1].lr == 10.0
     assert search.strategies[1].iterations == 3
+    with pytest.raises(ValueError, match="unknown config key"):  # the SGD settings live in its stage, not at the top
+        compose("light", ["search=cma_sgd", "refine_lr=10"])
 
 
-def test_score_groups_set_their_learning_rate():
-    # one_side brings its own search (grid ▸ cma ▸ trust region, issue 11), in every preset; with an SGD search
-    # its learning rate is one_side's
+def test_one_side_brings_its_search_and_keeps_the_official_sgd_rate():
+    # one_side brings its own search (grid ▸ cma ▸ trust region) in every preset; with an SGD search the
+    # configured rate is the official one, which its objective scales (test_sgd_lr_scale_of_the_objective)
     from gen2sm.search import TrustRegionRefine
 
     for preset in ("paper", "light", "demo"):
         search = instantiate_node(compose(preset, ["score=one_side"]), "search", SearchStrategy)
         assert [type(s) for s in search.strategies] == [GridSearch, CMASearch, TrustRegionRefine], preset
-    assert instantiate_node(compose("paper", ["score=one_side", "search=grid_cma_sgd"]), "search", SearchStrategy).strategies[-1].lr == 89600.0
+    assert instantiate_node(compose("paper", ["score=one_side", "search=grid_cma_sgd"]), "search", SearchStrategy).strategies[-1].lr == 1400.0
     s = instantiate_node(compose("paper", ["score=two_side_paper"]), "score", Score)
     assert s.directions == "query_to_view" and s.directions_refine == "both"
     assert isinstance(instantiate_node(compose("paper", ["score=one_side"]), "score", Score), OneSideScore)
@@ -120,10 +115,9 @@ def test_a_third_party_plugin_is_loaded_by_an_override(monkeypatch):
 
 def test_demo_preset_uses_the_shipped_model_and_its_timesteps():
     cfg = compose("demo")
-    assert cfg.backbone._target_ == "gen2sm.backbones.zero123_tiny.load_tiny" and cfg.backbone.path is None
+    assert cfg.backbone._target_ == "gen2sm.backbones.shipped.load_shipped" and cfg.backbone.path is None
     assert cfg.n_views == 8 and list(cfg.score.timestep_range) == [0.55, 0.65]
     assert list(compose("demo", ["score=one_side"]).score.timestep_range) == [0.55, 0.65]
-    assert "generate_match" in available("score") and "zero123_tiny" in available("backbone")
 
 
 def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
@@ -144,6 +138,7 @@ def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
 
 
 def test_roll_and_upright_reach_the_estimator():
+    pytest.importorskip("trimesh")  # the oracle loads its mesh
     from gen2sm.search import RollSearch
 
     est = Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "roll=grid", "roll.step=22.5"])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from gen2sm.backbones.zero123_tiny import load_tiny, shipped_path
+from gen2sm.backbones.shipped import load_shipped, shipped_path
 from gen2sm.cli import main
 from gen2sm.demo import DEMO_PAIR, demo_assets, render_demo_assets
 
@@ -18,12 +18,12 @@ def test_shipped_model_is_a_small_loadable_pathway_model_with_its_record():
     info = json.loads((folder / "gen2sm.json").read_text())
     assert info["latent"] == "pixel" and info["training"]["steps"] > 0
     assert (folder / "README.md").is_file() and (folder / "training.png").is_file()
-    model = load_tiny()
+    model = load_shipped()
     assert model.pixel and model.capabilities.image_size == 32 and model.dtype == torch.float32
     # the shipped model sees the camera through the depth splat, with its own depth network
     from gen2sm.backbones.depth import DepthNet
     from gen2sm.backbones.pathways import input_channels
-    from gen2sm.backbones.zero123_tiny import SHIPPED_PATHWAYS
+    from gen2sm.backbones.shipped import SHIPPED_PATHWAYS
 
     assert model.pathways == tuple(sorted(SHIPPED_PATHWAYS)) and isinstance(model.depth_net, DepthNet)
     assert model.unet.config.in_channels == input_channels(3, SHIPPED_PATHWAYS) == 18

@@ -77,6 +77,7 @@ def test_fibonacci_band():
 # -- rolled renders and views (need the headless renderer) -------------------------------------------
 @pytest.fixture(scope="module")
 def renderer():
+    pytest.importorskip("pyrender")
     from gen2sm.data.synthetic import Renderer, procedural_object
 
     with Renderer(procedural_object(123), size=96) as r:

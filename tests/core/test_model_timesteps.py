@@ -4,7 +4,7 @@ import json
 
 from _tiny import tiny_folder
 
-from gen2sm.backbones.zero123_tiny import shipped_path
+from gen2sm.backbones.shipped import shipped_path
 from gen2sm.config import compose, model_timestep_range
 from gen2sm.eval.diagnose import best_timestep_range
 

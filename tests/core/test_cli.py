@@ -9,7 +9,7 @@ from gen2sm.cli import main
 pytest.importorskip("pyrender")
 
 FAST = ["--config", "light", "backbone=oracle", "backbone.mesh=procedural:2", "backbone.lighting=flat", "n_views=4",
-        "refine_iterations=1", "--quiet"]
+        "--quiet"]
 
 
 @pytest.fixture(scope="module")

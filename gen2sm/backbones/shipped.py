@@ -4,7 +4,7 @@ gen2sm's own small Zero123-style model — pixel space, camera pathways, v-predi
 :class:`gen2sm.backbones.pixel.PixelBackbone`; this module defines the one the package ships and
 ``gen2sm train`` trains (config ``backbone=shipped``).
 
-What it is (the model card of the shipped weights is ``gen2sm/assets/zero123_tiny/README.md``):
+What it is (the model card of the shipped weights is ``gen2sm/assets/shipped/README.md``):
 
 * **pixel space**: the "latent" is the image itself, ``2 x - 1`` at ``32 × 32`` (no VAE, scale 1);
   the condition image enters as ``c_concat`` in the same form;
@@ -14,8 +14,8 @@ What it is (the model card of the shipped weights is ``gen2sm/assets/zero123_tin
   own small depth network (``depth/``), plus visibility and source coordinates — concatenated to the
   input (``[x_t (3), condition (3), rays (6), splat (6)]`` = 18 channels), and FiLM of every ResNet
   block from Zero123's 4-d camera vector (``class_embed_type="projection"``). The default of
-  :func:`build_tiny_unet` and of the from-scratch recipe ``configs/train/zero123_tiny.yaml`` is the
-  earlier input with the proxy-sphere warp instead of the splat (``TINY_PROVENANCE``, 16 channels),
+  :func:`build_shipped_unet` and of the from-scratch recipe ``configs/train/shipped_warp.yaml`` is the
+  input with the proxy-sphere warp instead of the splat (``SHIPPED_PROVENANCE``, 16 channels),
   which needs no depth network;
 * **schedule**: Stable Diffusion's scaled-linear betas rescaled to zero terminal SNR
   (diffusers ``rescale_betas_zero_snr=True``), **v-prediction**; DDIM sampling with "trailing"
@@ -39,20 +39,20 @@ from gen2sm.backbones.pathways import RAY_CHANNELS, RAY_FOV, WARP_CHANNELS, chec
 from gen2sm.diffusion import ddim_scheduler
 
 __all__ = [
-    "TINY_UNET_CONFIG",
-    "TINY_SCHEDULER_CONFIG",
-    "TINY_PROVENANCE",
+    "SHIPPED_UNET_CONFIG",
+    "SHIPPED_SCHEDULER_CONFIG",
+    "SHIPPED_PROVENANCE",
     "SHIPPED_PATHWAYS",
-    "build_tiny_unet",
-    "tiny_scheduler",
-    "save_tiny",
+    "build_shipped_unet",
+    "shipped_scheduler",
+    "save_shipped",
     "shipped_path",
-    "load_tiny",
+    "load_shipped",
 ]
 
 #: the UNet of gen2sm's small models (diffusers ``UNet2DConditionModel`` keyword arguments); the input
-#: channels are those of the default pathways (:data:`TINY_PROVENANCE`), 18 for :data:`SHIPPED_PATHWAYS`
-TINY_UNET_CONFIG: dict[str, Any] = {
+#: channels are those of the default pathways (:data:`SHIPPED_PROVENANCE`), 18 for :data:`SHIPPED_PATHWAYS`
+SHIPPED_UNET_CONFIG: dict[str, Any] = {
     "sample_size": 32,
     "in_channels": 3 + 3 + RAY_CHANNELS + WARP_CHANNELS,
     "out_channels": 3,
@@ -70,7 +70,7 @@ TINY_UNET_CONFIG: dict[str, Any] = {
 }
 
 #: the noise schedule and sampler (diffusers ``DDIMScheduler`` keyword arguments)
-TINY_SCHEDULER_CONFIG: dict[str, Any] = {
+SHIPPED_SCHEDULER_CONFIG: dict[str, Any] = {
     "num_train_timesteps": 1000,
     "beta_start": 0.00085,
     "beta_end": 0.012,
@@ -86,9 +86,9 @@ TINY_SCHEDULER_CONFIG: dict[str, Any] = {
 #: the pathways of the model the package ships (its ``gen2sm.json`` declares them; it has a ``depth/`` network)
 SHIPPED_PATHWAYS: tuple[str, ...] = ("camera_rays", "camera_splat", "camera_film")
 
-#: what ``gen2sm.json`` of a tiny-model folder declares by default (a folder's own ``pathways`` win)
-TINY_PROVENANCE: dict[str, Any] = {
-    "architecture": "zero123_tiny",
+#: what ``gen2sm.json`` of a folder of the shipped architecture declares by default (a folder's own ``pathways`` win)
+SHIPPED_PROVENANCE: dict[str, Any] = {
+    "architecture": "gen2sm_shipped",
     "latent": "pixel",
     "image_encoder": None,
     "pathways": ["camera_rays", "camera_warp", "camera_film"],
@@ -98,15 +98,15 @@ TINY_PROVENANCE: dict[str, Any] = {
 }
 
 
-def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, pathways: Any = None, **overrides: Any) -> Any:
-    """A seeded, randomly initialised tiny UNet (:data:`TINY_UNET_CONFIG` updated by ``overrides``).
+def build_shipped_unet(seed: int = 0, dtype: torch.dtype = torch.float32, pathways: Any = None, **overrides: Any) -> Any:
+    """A seeded, randomly initialised UNet of the shipped architecture (:data:`SHIPPED_UNET_CONFIG` updated by ``overrides``).
 
     ``pathways`` (default: the shipped model's) sets the input channels
     (:func:`gen2sm.backbones.pathways.input_channels`) unless ``in_channels`` is overridden.
     """
     from diffusers import UNet2DConditionModel
 
-    cfg = {**TINY_UNET_CONFIG}
+    cfg = {**SHIPPED_UNET_CONFIG}
     if pathways is not None:
         cfg["in_channels"] = input_channels(int(cfg["out_channels"]), check_pathways(pathways))
     cfg.update(overrides)
@@ -116,14 +116,14 @@ def build_tiny_unet(seed: int = 0, dtype: torch.dtype = torch.float32, pathways:
     return unet.to(dtype)
 
 
-def tiny_scheduler(config: dict[str, Any] | None = None) -> Any:
-    """A fresh DDIM scheduler of the tiny model (:data:`TINY_SCHEDULER_CONFIG` by default)."""
-    return ddim_scheduler(TINY_SCHEDULER_CONFIG if config is None else config)
+def shipped_scheduler(config: dict[str, Any] | None = None) -> Any:
+    """A fresh DDIM scheduler of the shipped architecture (:data:`SHIPPED_SCHEDULER_CONFIG` by default)."""
+    return ddim_scheduler(SHIPPED_SCHEDULER_CONFIG if config is None else config)
 
 
-def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None,
-              depth_net: Any = None) -> Path:
-    """Write a tiny-model folder (``unet/``, ``scheduler/``, ``gen2sm.json``, ``depth/``) that the loader reads.
+def save_shipped(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None = None, dtype: torch.dtype | None = None,
+                 depth_net: Any = None) -> Path:
+    """Write a folder of the shipped architecture (``unet/``, ``scheduler/``, ``gen2sm.json``, ``depth/``) that the loader reads.
 
     Args:
         folder: output folder (created).
@@ -144,26 +144,26 @@ def save_tiny(folder: str | os.PathLike, unet: Any, info: dict[str, Any] | None 
     to_save.save_pretrained(str(root / "unet"), safe_serialization=True)
     (root / "scheduler").mkdir(exist_ok=True)
     (root / "scheduler" / "scheduler_config.json").write_text(
-        json.dumps({"_class_name": "DDIMScheduler", **TINY_SCHEDULER_CONFIG}, indent=1)
+        json.dumps({"_class_name": "DDIMScheduler", **SHIPPED_SCHEDULER_CONFIG}, indent=1)
     )
     if depth_net is not None:
         depth_net.save(root / "depth", {"role": "camera_splat depth network of this model"})
-    (root / "gen2sm.json").write_text(json.dumps({**TINY_PROVENANCE, **(info or {})}, indent=1))
+    (root / "gen2sm.json").write_text(json.dumps({**SHIPPED_PROVENANCE, **(info or {})}, indent=1))
     return root
 
 
 def shipped_path() -> Path:
-    """The folder of the model shipped inside the package (``gen2sm/assets/zero123_tiny``)."""
-    return Path(__file__).resolve().parent.parent / "assets" / "zero123_tiny"
+    """The folder of the model shipped inside the package (``gen2sm/assets/shipped``)."""
+    return Path(__file__).resolve().parent.parent / "assets" / "shipped"
 
 
-def load_tiny(
+def load_shipped(
     path: str | os.PathLike | None = None,
     dtype: torch.dtype | str = torch.float32,
     device: torch.device | str = "cpu",
     **kwargs: Any,
 ) -> Any:
-    """Load a tiny-model folder (default: the shipped model) as a :class:`~gen2sm.backbones.pixel.PixelBackbone`.
+    """Load a folder of the shipped architecture (default: the shipped model) as a :class:`~gen2sm.backbones.pixel.PixelBackbone`.
 
     Args:
         path: the folder (``None``: the shipped weights, :func:`shipped_path`).
@@ -179,8 +179,8 @@ def load_tiny(
     folder = shipped_path() if path is None else Path(path)
     if not (folder / "unet" / "config.json").is_file():
         raise ValueError(
-            f"no tiny model in '{folder}'"
+            f"no model of the shipped architecture in '{folder}'"
             + (" (the shipped weights are missing from this installation; reinstall gen2sm)" if path is None else "")
-            + "; train one with `gen2sm train configs/train/zero123_tiny.yaml`"
+            + "; train one with `gen2sm train configs/train/shipped_warp.yaml`"
         )
     return PixelBackbone.from_pretrained(folder, dtype=dtype, device=device, **kwargs)

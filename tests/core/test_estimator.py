@@ -25,7 +25,7 @@ def test_estimate_recovers_the_viewpoint_and_composes_the_rotation(est):
     pose = est.estimate(state, query)
     assert isinstance(pose, PoseEstimate)
     assert pose.elevation == pytest.approx(50.0, abs=1.0) and pose.azimuth == pytest.approx(135.0, abs=1.0)
-    expected = geometry.relative_rotation(30.0, pose.elevation, pose.azimuth, ref.rect, query.rect)
+    expected = geometry.relative_rotation(30.0, pose.elevation, pose.azimuth, ref.rect, query.rect, upright="image")  # the default
     assert torch.allclose(pose.rotation, expected)
     assert pose.rotation.shape == (3, 3) and pose.rotation.dtype == torch.float64
     assert pose.reference_elevation == 30.0 and pose.rows > 0 and len(pose.trace) > 30

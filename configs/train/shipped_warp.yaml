@@ -1,12 +1,12 @@
-# gen2sm's small Zero123-style model (gen2sm/backbones/zero123_tiny.py), trained with a curriculum.
-#   gen2sm train configs/train/zero123_tiny.yaml [KEY=VALUE ...]
+# gen2sm's small Zero123-style model (gen2sm/backbones/shipped.py), trained with a curriculum.
+#   gen2sm train configs/train/shipped_warp.yaml [KEY=VALUE ...]
 # Re-running the same command resumes from RUN_DIR/checkpoints/last.ckpt.
 seed: 0
 threads: 2                     # torch threads (the CPU machines have 2 cores)
-run_dir: runs/zero123_tiny     # checkpoints, logs, diagnostics, sample grids, the latest export
-output: gen2sm/assets/zero123_tiny   # the final export (fp16 safetensors, gen2sm.json, training.png)
+run_dir: runs/shipped_warp     # checkpoints, logs, diagnostics, sample grids, the latest export
+output: gen2sm/assets/shipped   # the final export (fp16 safetensors, gen2sm.json, training.png)
 init_from: null                # optional model folder to warm-start from (e.g. a run without the warp pathway)
-pathways: [camera_rays, camera_warp, camera_film]   # camera_splat also needs depth_net (configs/train/zero123_tiny_splat.yaml)
+pathways: [camera_rays, camera_warp, camera_film]   # camera_splat also needs depth_net (configs/train/shipped.yaml)
 depth_net: null                # the DepthNet folder a camera_splat model starts from (gen2sm train-depth)
 
 data:
@@ -19,7 +19,7 @@ data:
   wide:            {first_seed: 20,     objects: 600, views: 16,  seed: 1}   # stage 2: widen to these
   heldout_objects: {first_seed: 100000, objects: 40,  views: 8,   seed: 9}   # never trained on
 
-model: {}                      # overrides of TINY_UNET_CONFIG (changing it changes the shipped architecture)
+model: {}                      # overrides of SHIPPED_UNET_CONFIG (changing it changes the shipped architecture)
 
 optim:
   batch_size: 64

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from gen2sm.backbones.zero123_tiny import tiny_scheduler
+from gen2sm.backbones.shipped import shipped_scheduler
 from gen2sm.diffusion import (
     ZERO123_DDIM_CONFIG,
     ZERO123_SCHEDULE_KEYS,
@@ -19,7 +19,7 @@ from gen2sm.diffusion import (
 )
 
 
-@pytest.mark.parametrize("alphas", [scaled_linear_alphas_cumprod(), tiny_scheduler().alphas_cumprod.double()])
+@pytest.mark.parametrize("alphas", [scaled_linear_alphas_cumprod(), shipped_scheduler().alphas_cumprod.double()])
 def test_v_round_trips_to_the_added_noise(alphas):
     g = torch.Generator().manual_seed(0)
     x0, eps = torch.randn(4, 3, 2, 2, generator=g), torch.randn(4, 3, 2, 2, generator=g)

@@ -1,4 +1,4 @@
-"""gen2sm's pixel-space pathway model through the Zero123Backbone code path."""
+"""The shipped architecture: its schedule, UNet, folder writer and loader, run by PixelBackbone."""
 
 import json
 
@@ -6,19 +6,20 @@ import pytest
 import torch
 from _tiny import SMALL, small_unet, tiny_folder
 
+from gen2sm.backbones.pixel import PixelBackbone
 from gen2sm.backbones.zero123 import Zero123Backbone
-from gen2sm.backbones.zero123_tiny import TINY_SCHEDULER_CONFIG, TINY_UNET_CONFIG, build_tiny_unet, load_tiny, tiny_scheduler
+from gen2sm.backbones.shipped import SHIPPED_SCHEDULER_CONFIG, SHIPPED_UNET_CONFIG, build_shipped_unet, load_shipped, shipped_scheduler
 
 
 PATHWAYS = ("camera_rays", "camera_warp", "camera_film")
 
 
 def _model(seed=0, **kw):
-    return Zero123Backbone(small_unet(seed), None, None, None, pathways=PATHWAYS, scheduler_config=TINY_SCHEDULER_CONFIG, **kw)
+    return PixelBackbone(small_unet(seed), pathways=PATHWAYS, scheduler_config=SHIPPED_SCHEDULER_CONFIG, **kw)
 
 
 def test_schedule_is_zero_terminal_snr_v_prediction():
-    s = tiny_scheduler()
+    s = shipped_scheduler()
     ab = s.alphas_cumprod.double()
     assert s.config.prediction_type == "v_prediction" and s.config.timestep_spacing == "trailing"
     assert float(ab[-1]) == 0.0  # zero terminal SNR
@@ -28,10 +29,14 @@ def test_schedule_is_zero_terminal_snr_v_prediction():
     assert m.capabilities.prediction_type == "v_prediction" and m.capabilities.latent_shape == (3, 16, 16)
 
 
-def test_shipped_architecture_has_the_declared_input_and_film():
-    cfg = TINY_UNET_CONFIG
-    assert cfg["in_channels"] == 16 and cfg["out_channels"] == 3 and cfg["class_embed_type"] == "projection"
-    unet = build_tiny_unet(0, dtype=torch.float32)
+def test_shipped_architecture_fits_its_pathways_and_its_size_budget():
+    from gen2sm.backbones.pathways import input_channels
+    from gen2sm.backbones.shipped import SHIPPED_PATHWAYS, SHIPPED_PROVENANCE
+
+    cfg = SHIPPED_UNET_CONFIG  # the default input is that of the default pathways; another set changes only it
+    assert cfg["in_channels"] == input_channels(cfg["out_channels"], SHIPPED_PROVENANCE["pathways"])
+    unet = build_shipped_unet(0, dtype=torch.float32, pathways=SHIPPED_PATHWAYS)
+    assert unet.config.in_channels == input_channels(3, SHIPPED_PATHWAYS)
     n = sum(p.numel() for p in unet.parameters())
     assert 5e6 < n < 12.5e6  # fits the 25 MB budget in fp16
 
@@ -121,7 +126,7 @@ def test_generate_is_seeded_and_accepts_shared_initial_noise():
 
 def test_folder_round_trip_fp16_and_identity(tmp_path):
     folder = tiny_folder(tmp_path, dtype=torch.float16)
-    m = Zero123Backbone.from_pretrained(folder)
+    m = PixelBackbone.from_pretrained(folder)
     assert m.pixel and m.dtype == torch.float32 and m.pathways == ("camera_film", "camera_rays", "camera_warp")
     ident = m.identity()
     assert ident["pathways"] == ["camera_film", "camera_rays", "camera_warp"] and ident["prediction_type"] == "v_prediction"
@@ -131,7 +136,7 @@ def test_folder_round_trip_fp16_and_identity(tmp_path):
     with torch.no_grad():
         torch.testing.assert_close(m.unet(x, torch.tensor([3]), encoder_hidden_states=None, class_labels=torch.zeros(1, 4)).sample,
                                    ref(x, torch.tensor([3]), encoder_hidden_states=None, class_labels=torch.zeros(1, 4)).sample)
-    assert load_tiny(folder).identity()["source"] == str(folder)
+    assert load_shipped(folder).identity()["source"] == str(folder)
 
 
 def test_bad_folders_and_components_are_named(tmp_path):
@@ -139,27 +144,22 @@ def test_bad_folders_and_components_are_named(tmp_path):
     cfg = json.loads((folder / "gen2sm.json").read_text())
     (folder / "gen2sm.json").write_text(json.dumps({**cfg, "prediction_type": "epsilon"}))
     with pytest.raises(ValueError, match="prediction_type"):
-        Zero123Backbone.from_pretrained(folder)
+        PixelBackbone.from_pretrained(folder)
     (folder / "gen2sm.json").write_text(json.dumps(cfg))
     (folder / "scheduler" / "scheduler_config.json").unlink()
     with pytest.raises(ValueError, match="scheduler"):
-        Zero123Backbone.from_pretrained(folder)
-    with pytest.raises(ValueError, match="no tiny model"):
-        load_tiny(tmp_path / "nothing")
+        PixelBackbone.from_pretrained(folder)
+    with pytest.raises(ValueError, match="no model of the shipped architecture"):
+        load_shipped(tmp_path / "nothing")
     with pytest.raises(ValueError, match="input channels"):
-        Zero123Backbone(build_tiny_unet(0, **{**SMALL, "in_channels": 6}), None, None, None,
-                        pathways=PATHWAYS, scheduler_config=TINY_SCHEDULER_CONFIG)
+        PixelBackbone(build_shipped_unet(0, **{**SMALL, "in_channels": 6}), pathways=PATHWAYS, scheduler_config=SHIPPED_SCHEDULER_CONFIG)
     with pytest.raises(ValueError, match="camera_film"):
-        Zero123Backbone(build_tiny_unet(0, **{**SMALL, "class_embed_type": None}), None, None, None, pathways=PATHWAYS,
-                        scheduler_config=TINY_SCHEDULER_CONFIG)
+        PixelBackbone(build_shipped_unet(0, **{**SMALL, "class_embed_type": None}), pathways=PATHWAYS,
+                        scheduler_config=SHIPPED_SCHEDULER_CONFIG)
     with pytest.raises(ValueError, match="scheduler_config"):
-        Zero123Backbone(small_unet(), None, None, None, pathways=PATHWAYS)
+        PixelBackbone(small_unet(), pathways=PATHWAYS)
 
 
-def test_real_zero123_path_refuses_pathways_and_keeps_its_schedule():
+def test_real_zero123_path_keeps_its_schedule():
     real = Zero123Backbone.random("tiny")
     assert not real.pixel and real.prediction_type == "epsilon" and real.capabilities.latent_shape == (4, 32, 32)
-    from gen2sm.backbones.zero123 import random_components
-
-    with pytest.raises(ValueError, match="only supported by pixel-space"):
-        Zero123Backbone(*random_components("tiny"), pathways=("camera_rays",))

@@ -1,0 +1,154 @@
+"""One default per setting: a class built with its constructor's defaults is the class its config builds.
+
+Every class a shipped config instantiates has one *home* option — the group's default option where
+the class is in it, else the option named after what it does — whose values are the constructor's
+defaults; other options of the same class are variants (``search=grid_trust`` trims the official
+grid, ``score=two_side_paper`` keeps one direction) and presets override knobs, as presets do. The
+configs are composed without a preset (``compose(None)``): what ``gen2sm.yaml`` and the groups give.
+"""
+
+import inspect
+
+import pytest
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from gen2sm import Gen2SM
+from gen2sm.backbones.base import resolve_dtype
+from gen2sm.config import available, compose, instantiate_node
+
+#: class (or loader) -> the group option whose values are its defaults (module docstring)
+HOMES = {
+    "gen2sm.backbones.zero123.Zero123Backbone.from_pretrained": "backbone=zero123_105000",
+    "gen2sm.backbones.zero123.Zero123Backbone.random": "backbone=tiny_random",
+    "gen2sm.backbones.shipped.load_shipped": "backbone=shipped",
+    "gen2sm.backbones.oracle.OracleBackbone": "backbone=oracle",
+    "gen2sm.scores.TwoSideScore": "score=two_side",
+    "gen2sm.scores.OneSideScore": "score=one_side",
+    "gen2sm.scores.GenerateMatchScore": "score=generate_match",
+    "gen2sm.search.Chain": "search=grid_trust",
+    "gen2sm.search.GridSearch": "search=grid",
+    "gen2sm.search.TrustRegionRefine": "search=grid_trust",
+    "gen2sm.search.SGDRefine": "search=grid_sgd",
+    "gen2sm.search.CMASearch": "search=cma_sgd",
+    "gen2sm.elevation.GivenElevation": "elevation=given",
+    "gen2sm.elevation.One2345Elevation": "elevation=one2345",
+    "gen2sm.search.RollSearch": "roll=grid",
+}
+#: nodes with a mandatory value, and what the test sets it to
+REQUIRED = {"backbone=oracle": ["backbone.mesh=duck"]}
+
+
+def _compose(option: str) -> DictConfig:
+    return compose(None, [option, *REQUIRED.get(option, [])])
+
+
+def _nodes(node, path=()):
+    """``(path, node)`` of every node with a ``_target_`` below ``node``."""
+    if isinstance(node, dict):
+        if "_target_" in node:
+            yield path, node
+        for k, v in node.items():
+            yield from _nodes(v, (*path, k))
+
+
+def _every_option():
+    for group in ("backbone", "score", "search", "elevation", "roll"):
+        for name in available(group):
+            yield f"{group}={name}"
+
+
+def _target(path: str):
+    from hydra.utils import get_object
+
+    return get_object(path)
+
+
+def _signature_defaults(target) -> dict:
+    """Keyword defaults of ``target``, following ``**kwargs`` into the bases' and the class's ``__init__``."""
+    fns = [target]
+    owner = getattr(target, "__self__", None)  # a classmethod loader passes **kwargs on to the class
+    for cls in (target.__mro__ if inspect.isclass(target) else (owner.__mro__ if inspect.isclass(owner) else ())):
+        fns.append(cls.__init__)
+    out: dict = {}
+    for fn in fns:
+        for name, p in inspect.signature(fn).parameters.items():
+            if p.default is not inspect.Parameter.empty and name not in out:
+                out[name] = p.default
+    return out
+
+
+def _plain(v):
+    if isinstance(v, torch.dtype) or isinstance(v, str) and v in ("float32", "float16", "bfloat16"):
+        return resolve_dtype(v)
+    if isinstance(v, (tuple, list)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _state(obj) -> dict:
+    """The settings an object keeps (plain values; a member with a ``config()`` by its config)."""
+    out = {}
+    for k, v in vars(obj).items():
+        if hasattr(v, "config") and callable(v.config):
+            out[k] = v.config()
+        elif isinstance(v, (bool, int, float, str, tuple, list, dict, type(None))):
+            out[k] = _plain(v)
+    return out
+
+
+def test_every_configured_class_has_a_home_option():
+    seen = set()
+    for option in _every_option():
+        cfg = OmegaConf.to_container(_compose(option), resolve=True)
+        seen |= {node["_target_"] for _, node in _nodes(cfg)}
+    assert not seen - set(HOMES), f"classes without a home option (add them to HOMES): {sorted(seen - set(HOMES))}"
+    assert set(HOMES.values()) <= set(_every_option())
+
+
+@pytest.mark.parametrize("target,option", sorted(HOMES.items()))
+def test_the_home_option_sets_the_constructor_defaults(target, option):
+    cfg = OmegaConf.to_container(_compose(option), resolve=True)
+    nodes = [n for _, n in _nodes(cfg[option.split("=")[0]]) if n["_target_"] == target]
+    assert nodes, f"{option} does not build {target}"
+    defaults = _signature_defaults(_target(target))
+    for node in nodes:
+        for key, value in node.items():
+            if key == "_target_" or key not in defaults or isinstance(value, dict) and "_target_" in value:
+                continue
+            if isinstance(value, dict) and defaults[key] is None:
+                continue  # a settings dict whose None default the constructor fills: compared on the built objects
+            assert _plain(value) == _plain(defaults[key]), f"{option}: {key} = {value!r} in the config, {defaults[key]!r} in {target}"
+
+
+@pytest.mark.parametrize("option", ["score=two_side", "score=one_side", "score=generate_match", "elevation=given",
+                                    "elevation=one2345", "roll=grid", "search=grid", "search=grid_trust", "search=grid_sgd",
+                                    "search=cma_sgd"])
+def test_objects_built_by_their_home_option_equal_the_default_objects(option):
+    """Beyond the signatures: what the constructors make of their defaults (e.g. ``generation=None``)."""
+    group = option.split("=")[0]
+    cfg = _compose(option)
+    from gen2sm.elevation import ElevationEstimator
+    from gen2sm.scores.base import Score
+    from gen2sm.search.base import SearchStrategy
+    from gen2sm.search.roll import RollSearch
+
+    kind = {"score": Score, "search": SearchStrategy, "elevation": ElevationEstimator, "roll": RollSearch}[group]
+    built = instantiate_node(cfg, group, kind)
+    members = built.strategies if group == "search" else [built]
+    for member in members:
+        path = f"{type(member).__module__.split('.')[0]}.{type(member).__module__.split('.')[1]}.{type(member).__name__}"
+        if HOMES.get(path) != option:
+            continue  # a member whose home is another option (grid_trust's grid, grid_sgd's grid)
+        assert _state(member) == _state(type(member)()), f"{option}: {type(member).__name__}"
+
+
+def test_the_estimator_defaults_are_the_composed_ones():
+    cfg = _compose("score=two_side")
+    defaults = _signature_defaults(Gen2SM)
+    assert cfg.upright == defaults["upright"] == "image"
+    assert cfg.progress == defaults["progress"]
+    assert tuple(cfg.bounds.elevation) == defaults["bounds"].elevation
+    # the paper preset overrides the reading, as presets do
+    paper = compose("paper")
+    assert paper.upright == "looked_at"
