@@ -77,10 +77,9 @@ def track_objects(track: str, n: int) -> list[str]:
     if track == "b":
         return [f"procedural:{100000 + i}" for i in range(n)]
     if track == "c":
-        import pybullet_data
+        from gen2sm.data.meshes import pybullet_path
 
-        root = Path(pybullet_data.getDataPath())
-        return [m if m == "duck" else str(root / m) for m in PYBULLET_MESHES[:n]]
+        return [m if m == "duck" else str(pybullet_path(m)) for m in PYBULLET_MESHES[:n]]
     if track.startswith("d"):
         return [f"procedural:{100000 + i}" for i in range(n)]
     raise ValueError(f"unknown track {track!r}")

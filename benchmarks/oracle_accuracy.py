@@ -36,11 +36,9 @@ from gen2sm.eval.synthetic import chance_baseline, no_change_errors, run_oracle_
 
 def _object(name: str) -> str:
     """A mesh name, with ``pybullet:PATH`` resolved to a file of ``pybullet_data``."""
-    if not name.startswith("pybullet:"):
-        return name
-    import pybullet_data
+    from gen2sm.data.meshes import pybullet_path
 
-    return os.path.join(pybullet_data.getDataPath(), name[len("pybullet:"):])
+    return str(pybullet_path(name)) if name.startswith("pybullet:") else name
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -27,12 +27,13 @@ from gen2sm._optional import optional_import
 if TYPE_CHECKING:
     import trimesh
 
-__all__ = ["MESH_NAMES", "MeshLike", "load_mesh", "normalise_mesh", "procedural_object", "save_mesh"]
+__all__ = ["MESH_NAMES", "MeshLike", "load_mesh", "normalise_mesh", "procedural_object", "pybullet_path", "save_mesh"]
 
 MeshLike = Union["trimesh.Trimesh", "trimesh.Scene"]
 
-#: Mesh names that :func:`load_mesh` knows besides file paths (``"procedural:<seed>"`` for any seed).
-MESH_NAMES = ("duck", "procedural:<seed>")
+#: Mesh names that :func:`load_mesh` knows besides file paths (``"procedural:<seed>"`` for any seed,
+#: ``"pybullet:<path>"`` for any mesh file of ``pybullet_data``).
+MESH_NAMES = ("duck", "procedural:<seed>", "pybullet:<path>")
 
 
 def _trimesh():
@@ -391,13 +392,25 @@ def normalise_mesh(mesh: MeshLike) -> MeshLike:
 _Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 
 
-def _duck_path() -> Path:
-    pybullet_data = optional_import("pybullet_data", "the 'duck' mesh (pybullet's data files)",
+def pybullet_path(name: str) -> Path:
+    """The file of ``pybullet_data`` a name ``"pybullet:PATH"`` (or a bare ``PATH``) points to, e.g.
+    ``"pybullet:lego/lego.obj"``: the meshes of that package serve as out-of-distribution objects.
+
+    Raises:
+        ValueError: the file is not in ``pybullet_data``, or pybullet is not installed
+            (:class:`gen2sm._optional.MissingExtraError`, naming the ``render`` extra).
+    """
+    relative = name[len("pybullet:"):] if name.startswith("pybullet:") else name
+    pybullet_data = optional_import("pybullet_data", f"the mesh {name!r} (pybullet's data files)",
                                     hint="or pass the path of a mesh file")
-    path = Path(pybullet_data.getDataPath()) / "duck.obj"
+    path = Path(pybullet_data.getDataPath()) / relative
     if not path.is_file():
-        raise ValueError("pybullet_data has no duck.obj; reinstall with `pip install pybullet`")
+        raise ValueError(f"pybullet_data has no {relative}; reinstall with `pip install pybullet`, or pass a mesh file")
     return path
+
+
+def _duck_path() -> Path:
+    return pybullet_path("duck.obj")
 
 
 def _as_single(loaded: Any, source: str) -> MeshLike:
@@ -431,7 +444,8 @@ def load_mesh(path_or_name: str | os.PathLike, up: str = "z") -> MeshLike:
 
     Names: ``"duck"`` is the textured duck of ``pybullet_data`` (``duck.obj`` with ``duckCM.png``,
     a y-up file, rotated to z-up so that it stands on its feet at low z); ``"procedural:<seed>"`` is
-    :func:`procedural_object` ``(seed)``. Anything else is a file path read by trimesh: OBJ (with its
+    :func:`procedural_object` ``(seed)``; ``"pybullet:<path>"`` is that file of ``pybullet_data``
+    (:func:`pybullet_path`), read as a file, e.g. ``"pybullet:lego/lego.obj"``. Anything else is a file path read by trimesh: OBJ (with its
     ``.mtl`` and texture images next to it), GLB/GLTF, PLY, ... Textures and vertex colours are kept.
 
     Args:
@@ -467,6 +481,9 @@ def load_mesh(path_or_name: str | os.PathLike, up: str = "z") -> MeshLike:
         return procedural_object(int(seed_text))
     if isinstance(path_or_name, str) and text == "duck":
         path, up, name = _duck_path(), "y", "duck"
+    elif isinstance(path_or_name, str) and text.startswith("pybullet:"):
+        path = pybullet_path(text)
+        name = path.name
     else:
         path = Path(text)
         name = path.name

@@ -333,6 +333,19 @@ def test_mesh_file_round_trip(tmp_path, obj, flat, suffix):
             assert np.abs(a.image[both].astype(int) - b.image[both].astype(int)).mean() < 10
 
 
+def test_pybullet_names_are_the_files_of_pybullet_data():
+    pybullet_data = pytest.importorskip("pybullet_data")
+    from gen2sm.data.meshes import pybullet_path
+
+    path = os.path.join(pybullet_data.getDataPath(), "lego", "lego.obj")
+    assert str(pybullet_path("pybullet:lego/lego.obj")) == path
+    by_name, by_file = load_mesh("pybullet:lego/lego.obj"), load_mesh(path)
+    np.testing.assert_array_equal(by_name.vertices, by_file.vertices)
+    assert by_name.metadata["name"] == "lego.obj"
+    with pytest.raises(ValueError, match="pybullet_data has no nothing.obj"):
+        load_mesh("pybullet:nothing.obj")
+
+
 def test_load_mesh_y_up_and_normalises(tmp_path):
     # a tall thin box along +y in a y-up file becomes tall along +z, and is normalised
     box = trimesh.creation.box(extents=[0.2, 3.0, 0.4])
