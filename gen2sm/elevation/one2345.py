@@ -50,12 +50,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from kornia.geometry.epipolar import (
-    cross_product_matrix,
-    essential_from_Rt,
-    fundamental_from_essential,
-    sampson_epipolar_distance,
-)
 from tqdm.auto import tqdm
 
 from gen2sm import geometry
@@ -106,6 +100,13 @@ def _same_centre(P0: np.ndarray, P1: np.ndarray) -> bool:
     return bool(np.linalg.norm(C1 - C0) <= _SAME_CENTRE * scale)
 
 
+def _epipolar() -> Any:
+    """kornia's epipolar-geometry module, imported on first use (importing gen2sm stays free of kornia)."""
+    from kornia.geometry import epipolar
+
+    return epipolar
+
+
 def _fundamental_from_essential(E: torch.Tensor, K0: np.ndarray, K1: np.ndarray) -> np.ndarray:
     """``(*, 3, 3)`` float64 ``K1⁻ᵀ E K0⁻¹`` of essential matrices ``(*, 3, 3)`` (kornia's ``fundamental_from_essential``).
 
@@ -114,7 +115,7 @@ def _fundamental_from_essential(E: torch.Tensor, K0: np.ndarray, K1: np.ndarray)
     """
     lead = E.shape[:-2]
     K0t, K1t = (torch.as_tensor(np.asarray(K, dtype=np.float64)).expand(*lead, 3, 3) for K in (K0, K1))
-    F = fundamental_from_essential(E.double(), K0t, K1t).numpy()
+    F = _epipolar().fundamental_from_essential(E.double(), K0t, K1t).numpy()
     if not np.isfinite(F).all():
         raise ValueError(
             f"the intrinsics must be invertible (3, 3) matrices, got K0={np.asarray(K0).tolist()} and K1={np.asarray(K1).tolist()}"
@@ -150,7 +151,7 @@ def fundamental_matrix(K0: np.ndarray, K1: np.ndarray, P0: np.ndarray, P1: np.nd
             "geometry relates their pixels (F would be zero); pass two cameras at different positions"
         )
     R0, t0, R1, t1 = (torch.from_numpy(np.ascontiguousarray(a)) for a in (P0[:3, :3], P0[:3, 3:4], P1[:3, :3], P1[:3, 3:4]))
-    return _fundamental_from_essential(essential_from_Rt(R0, t0, R1, t1), K0, K1)
+    return _fundamental_from_essential(_epipolar().essential_from_Rt(R0, t0, R1, t1), K0, K1)
 
 
 def sampson_distance(F: np.ndarray, points0: np.ndarray, points1: np.ndarray) -> np.ndarray:
@@ -173,7 +174,7 @@ def sampson_distance(F: np.ndarray, points0: np.ndarray, points1: np.ndarray) ->
     x0, x1 = (torch.as_tensor(np.asarray(p, dtype=np.float64).reshape(-1, 2)) for p in (points0, points1))
     if Ft.ndim == 3:
         x0, x1 = x0[None], x1[None]
-    return sampson_epipolar_distance(x0, x1, Ft, squared=False).numpy()
+    return _epipolar().sampson_epipolar_distance(x0, x1, Ft, squared=False).numpy()
 
 
 def _free_translation_F(K0: np.ndarray, K1: np.ndarray, R: np.ndarray, m: Matches, cap: float,
@@ -204,7 +205,7 @@ def _free_translation_F(K0: np.ndarray, K1: np.ndarray, R: np.ndarray, m: Matche
     ts = ts[norms > 1e-12] / norms[norms > 1e-12, None]
     if not len(ts):
         return None
-    E = cross_product_matrix(torch.from_numpy(ts)) @ torch.as_tensor(np.asarray(R, dtype=np.float64))
+    E = _epipolar().cross_product_matrix(torch.from_numpy(ts)) @ torch.as_tensor(np.asarray(R, dtype=np.float64))
     Fs = _fundamental_from_essential(E, K0, K1)
     cost = np.minimum(sampson_distance(Fs, m.points0, m.points1), cap).sum(1)
     return Fs[int(np.argmin(cost))]
