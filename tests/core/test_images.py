@@ -722,20 +722,27 @@ class TestLookAtWarp:
         warp = look_at_warp(a, m, default_K(240, 200), margin=0.25).warp
         assert warp.shape[0] == int(99 * 1.5)
 
-    def test_homography_matches_spec(self):
-        # H = K_new R K^-1, K_new = [[f_new, 0, S/2], [0, f_new, S/2]], f_new = sqrt(|d|^2 + f^2) * S / s_obj
-        a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
-        K = np.array([[300.0, 0.0, 118.0], [0.0, 300.0, 103.0], [0.0, 0.0, 1.0]])
-        look = look_at_warp(a, m, K)
-        warp, wmask = look.warp, look.warp_mask
-        x1, y1, x2, y2 = own_bbox(m)
+    @staticmethod
+    def _spec_homography(bbox, K):
+        """The look-at homography as specified, written independently of the code:
+        H = K_new R K^-1, K_new = [[f_new, 0, S/2], [0, f_new, S/2]], f_new = sqrt(|d|^2 + f^2) * S / s_obj.
+        Returns ``(H, S, d, f, f_new)``."""
+        x1, y1, x2, y2 = bbox
         s_obj = max(x2 - x1, y2 - y1) * 1.1
         S = int(s_obj)
         d = np.array([(x1 + x2) / 2 - K[0, 2], (y1 + y2) / 2 - K[1, 2]])
         f = 0.5 * (K[0, 0] + K[1, 1])
         f_new = math.sqrt(d @ d + f * f) * S / s_obj
         K_new = np.array([[f_new, 0, S / 2], [0, f_new, S / 2], [0, 0, 1]])
-        Hm = K_new @ np_official_look_at((x1, y1, x2, y2), K) @ np.linalg.inv(K)
+        return K_new @ np_official_look_at(tuple(bbox), K) @ np.linalg.inv(K), S, d, f, f_new
+
+    def test_homography_matches_spec(self):
+        a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
+        K = np.array([[300.0, 0.0, 118.0], [0.0, 300.0, 103.0], [0.0, 0.0, 1.0]])
+        look = look_at_warp(a, m, K)
+        warp, wmask = look.warp, look.warp_mask
+        x1, y1, x2, y2 = own_bbox(m)
+        Hm, S, d, f, f_new = self._spec_homography((x1, y1, x2, y2), K)
         # the bbox centre maps to the warp centre
         c = Hm @ np.array([(x1 + x2) / 2, (y1 + y2) / 2, 1.0])
         assert c[0] / c[2] == pytest.approx(S / 2, abs=1e-9)
@@ -753,15 +760,8 @@ class TestLookAtWarp:
         a, m = disc(h=200, w=240, centre=(170.0, 60.0), radius=25.0)
         K = np.array([[300.0, 0.0, 118.0], [0.0, 310.0, 103.0], [0.0, 0.0, 1.0]])
         look = look_at_warp(a, m, K)
-        wmask, bbox = look.warp_mask, look.bbox
-        x1, y1, x2, y2 = bbox
-        s_obj = max(x2 - x1, y2 - y1) * 1.1
-        S = int(s_obj)
-        d = np.array([(x1 + x2) / 2 - K[0, 2], (y1 + y2) / 2 - K[1, 2]])
-        f = 0.5 * (K[0, 0] + K[1, 1])
-        f_new = math.sqrt(d @ d + f * f) * S / s_obj
-        K_new = np.array([[f_new, 0, S / 2], [0, f_new, S / 2], [0, 0, 1]])
-        Hm = K_new @ np_official_look_at(bbox, K) @ np.linalg.inv(K)
+        Hm, S, _, _, _ = self._spec_homography(look.bbox, K)
+        wmask = look.warp_mask
         own_mask = cv2.warpPerspective(m.astype(np.uint8), Hm, (S, S), flags=cv2.INTER_NEAREST)
         assert (own_mask != wmask).mean() < 0.002
 
