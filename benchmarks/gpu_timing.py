@@ -24,11 +24,11 @@ import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from gen2sm import Gen2SM, load_view  # noqa: E402
-from gen2sm.backbones.zero123 import Zero123Backbone  # noqa: E402
-from gen2sm.config import compose, instantiate_node  # noqa: E402
-from gen2sm.scores.base import Score  # noqa: E402
-from gen2sm.search.base import SearchStrategy  # noqa: E402
+from gen2sm import Gen2SM, load_view
+from gen2sm.backbones.zero123 import Zero123Backbone
+from gen2sm.config import compose, instantiate_node
+from gen2sm.scores.base import Score
+from gen2sm.search.base import SearchStrategy
 
 
 def picture(seed: int) -> np.ndarray:
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> None:
         per_query = (time.perf_counter() - t) / len(queries)
         peak = torch.cuda.max_memory_allocated() / 2**30 if cuda else float("nan")
         print(
-            f"{preset:>8} {score.n_views:>4} {score.n_samples:>3} {prep:10.1f} {per_query:9.2f} {rows / len(queries):11.0f} "
+            f"{preset:>8} {score.generator.n_views:>4} {score.n_samples:>3} {prep:10.1f} {per_query:9.2f} {rows / len(queries):11.0f} "
             f"{rows / len(queries) / per_query:9.0f} {peak:9.1f}"
         )
 

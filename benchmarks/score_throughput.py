@@ -26,9 +26,10 @@ import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from gen2sm.backbones.zero123 import Zero123Backbone, random_components  # noqa: E402
-from gen2sm.images import load_view  # noqa: E402
-from gen2sm.scores import TwoSideScore  # noqa: E402
+from gen2sm.backbones.zero123 import Zero123Backbone, random_components
+from gen2sm.generators import BackboneGenerator
+from gen2sm.images import load_view
+from gen2sm.scores import TwoSideScore
 
 
 def _image(seed: int):
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     bb = Zero123Backbone.from_components(*random_components("tiny", seed=0)).to(args.device)
     gen = {"steps": 2, "guidance": 3.0, "eta": 1.0, "batch_size": 32}
     ref, query = load_view(_image(0), elevation=30.0), load_view(_image(1))
-    state = TwoSideScore(n_views=args.views, generation=gen).prepare_reference(bb, ref, 30.0)
+    state = TwoSideScore(generator=BackboneGenerator(n_views=args.views, generation=gen)).prepare_reference(bb, ref, 30.0)
     el = torch.tensor([e for e in (0.0, 30.0, 60.0) for _ in range(8)], dtype=torch.float64)
     az = torch.tensor([45.0 * i for _ in range(3) for i in range(8)], dtype=torch.float64)
 
@@ -61,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
             torch.cuda.synchronize()
 
     def run(chunk: int, per_candidate: bool) -> tuple[float, int, torch.Tensor]:
-        score = TwoSideScore(n_views=args.views, n_samples=args.samples, chunk_rows=chunk, generation=gen)
+        score = TwoSideScore(generator=BackboneGenerator(n_views=args.views, generation=gen), n_samples=args.samples, chunk_rows=chunk)
         f = score.objective(bb, state, query)
         f(el[:1], az[:1])  # warm-up
         best = float("inf")

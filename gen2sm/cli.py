@@ -3,7 +3,7 @@
 ::
 
     gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json]
-    gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...]
+    gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json] [--export-views DIR]
     gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
     gen2sm train CONFIG [KEY=VALUE ...]
     gen2sm train-depth OUT_DIR [--objects N] [--views V] [--steps S]
@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "build_parser"]
+__all__ = ["build_parser", "main"]
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
@@ -96,7 +96,10 @@ def _prepare_parser(sub: Any) -> None:
     )
     prep.add_argument("ref", metavar="REF", help="reference image")
     prep.add_argument("out_dir", metavar="OUT_DIR", help="folder to write (state.safetensors, state.json, a contact sheet)")
+    prep.add_argument("--export-views", metavar="DIR", default=None,
+                      help="also write the intermediate views as generator=files reads them (views.json + PNGs)")
     _add_common(prep)
+    _add_json(prep, help='print {"views": [{"elevation": ..., "azimuth": ...}, ...], ...} as one JSON object (nothing else on stdout)')
 
 
 def _convert_parser(sub: Any) -> None:
@@ -307,8 +310,8 @@ def _eval(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     if int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0:
-        from gen2sm.eval.report import read_results
         from gen2sm.eval.metrics import pose_metrics
+        from gen2sm.eval.report import read_results
 
         _, rows = read_results(out)
         m = pose_metrics([r["rotation_error"] for r in rows], [r["object"] for r in rows])
@@ -390,7 +393,7 @@ def _ceilings(args: argparse.Namespace, backbone, path: Path, objs: list[str]) -
         depth_net = DepthNet.from_pretrained(args.depth_net)
     rows.update(ceilings(views, pairs, [p for p in args.predictor if p != "model"], depth_net=depth_net))
     if args.json:
-        print(json.dumps({"model": str(path), "objects": objs, "pairs": int(len(pairs[0])), "rows": rows}, indent=1))
+        print(json.dumps({"model": str(path), "objects": objs, "pairs": len(pairs[0]), "rows": rows}, indent=1))
         return 0
     print(f"model {path}; objects {objs[0]}..{objs[-1]}, {args.views} views each, {len(pairs[0])} pairs; "
           "gap (rank-1; chance 0.125). Predictors ignore x_t: their gap is the same at every t (eps or x0 weighting alike)")
@@ -463,8 +466,8 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.command == "convert":
         if extra:
             raise ValueError(f"convert takes no overrides, got {extra}")
-        from gen2sm.backbones.convert import convert_checkpoint
         from gen2sm.backbones.base import resolve_dtype
+        from gen2sm.backbones.convert import convert_checkpoint
 
         out = convert_checkpoint(
             args.ckpt, args.out_dir, ema=args.ema, original_config=args.original_config,
@@ -490,8 +493,19 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.command == "prepare":
         state = _reference(est, args)
         folder = state.save(args.out_dir)
+        exported = state.export_views(args.export_views) if args.export_views else None
+        if args.json:
+            out = {"reference": state.reference.name, "out_dir": str(folder), "elevation": state.elevation,
+                   "elevations": state.info.get("elevation"), "generator": state.generator,
+                   "licenses": est.licenses(), "views": state.viewpoints()}
+            if exported is not None:
+                out["exported_views"] = str(exported)
+            print(json.dumps(out, indent=1))
+            return 0
         n = state.n_views
         print(f"prepared {Path(args.ref).name} (elevation {state.elevation:g}°, {n} intermediate views) in {folder}")
+        if exported is not None:
+            print(f"wrote the intermediate views for generator=files to {exported}")
         return 0
     from gen2sm.images import load_view
 

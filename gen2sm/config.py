@@ -5,6 +5,8 @@ only an editable one) carries them. Layout (:func:`available` lists a group's op
 
     gen2sm.yaml          primary config: group choices + shared knobs (n_views, n_samples, ...)
     backbone/*.yaml      zero123_105000 (default), zero123_xl, shipped, tiny_random, oracle, ...
+    generator/*.yaml     backbone (default), zero123plus, sv3d, files, *_tiny_random: the two-side
+                         score's intermediate views (the score's ``generator: ${generator}``)
     score/*.yaml         two_side (default), two_side_paper, one_side, generate_match
     search/*.yaml        grid_trust (default), grid_sgd, grid_cma_trust, grid, ...
     search/stage/*.yaml  stages that several searches include (sgd.yaml)
@@ -31,8 +33,11 @@ user's: it is composed as the primary config, with gen2sm's groups on the search
 say ``defaults: [backbone: oracle, score: two_side, search: grid_sgd, preset: paper, _self_]``
 and override anything; a user's own groups can be added with ``extra_search_path``.
 
+A generator other than ``backbone`` composed with a score that uses none (``one_side``,
+``generate_match``) is refused too: it would be silently ignored.
+
 Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the nodes
-``backbone``, ``score``, ``search``, ``elevation`` and ``roll`` are instantiated, by
+``backbone``, ``score`` (with the ``generator`` it names), ``search``, ``elevation`` and ``roll`` are instantiated, by
 :meth:`gen2sm.Gen2SM.from_config`, and each result must implement its interface. A plugin is any importable class named by ``_target_``
 (e.g. ``score._target_=my_pkg.MyScore``).
 """
@@ -46,7 +51,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "compose", "available", "instantiate_node", "model_timestep_range", "gradient_stages"]
+__all__ = ["CONFIG_DIR", "available", "compose", "gradient_stages", "instantiate_node", "model_timestep_range"]
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PRIMARY = "gen2sm"
@@ -62,8 +67,8 @@ def model_timestep_range(folder: str | os.PathLike | None = None) -> list[float]
         ``[lo, hi]`` fractions of the schedule: the folder's ``"score_timestep_range"``, or the
         official ``[0.4, 0.43]`` when the folder declares none (or is not a local folder).
     """
-    from gen2sm.backbones.zero123_io import read_provenance
     from gen2sm.backbones.shipped import shipped_path
+    from gen2sm.backbones.zero123_io import read_provenance
     from gen2sm.diffusion import OFFICIAL_TIMESTEP_RANGE
 
     path = shipped_path() if folder in (None, "", "null", "None") else Path(os.path.expanduser(str(folder)))
@@ -142,6 +147,19 @@ def _check_score_search(cfg: DictConfig, choices: dict[str, Any]) -> None:
     )
 
 
+def _check_generator(cfg: DictConfig, choices: dict[str, Any]) -> None:
+    """Refuse a generator other than ``backbone`` with a score that makes no intermediate views."""
+    chosen = choices.get("generator")
+    score = _target_class(cfg.get("score"))
+    if chosen in (None, "backbone") or score is None or getattr(score, "uses_generator", False):
+        return
+    raise ValueError(
+        f"generator={chosen} makes intermediate views, but the score {cfg.score._target_}"
+        + (f" (score={choices['score']})" if choices.get("score") else "")
+        + " uses none; drop generator=..., or use a score with intermediate views (score=two_side)"
+    )
+
+
 def compose(
     name_or_path: str | os.PathLike | None = "paper",
     overrides: Sequence[str] = (),
@@ -161,8 +179,8 @@ def compose(
 
     Raises:
         ValueError: unknown name, unknown group option, unknown override key, malformed override,
-            or a score without pose gradients with a search that needs them (the message names the
-            searches that work).
+            a score without pose gradients with a search that needs them (the message names the
+            searches that work), or a generator for a score that uses none.
     """
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
@@ -197,6 +215,7 @@ def compose(
     except (HydraException, OmegaConfBaseException) as exc:
         raise ValueError(_explain(exc)) from exc
     _check_score_search(cfg, choices)
+    _check_generator(cfg, choices)
     return cfg
 
 
@@ -206,7 +225,7 @@ def _explain(exc: Exception) -> str:
     if "Could not override" in msg or "Key '" in msg and "is not in struct" in msg:
         return f"unknown config key: {first.rstrip('.')}. Use an existing key, or prefix with '+' to add a new one"
     if "Could not find" in msg or "In 'gen2sm'" in msg and "not found" in msg:
-        groups = {g: available(g) for g in ("backbone", "score", "search", "preset")}
+        groups = {g: available(g) for g in ("backbone", "generator", "score", "search", "preset")}
         return f"unknown config option: {first.rstrip('.')}. Available: {groups}"
     return f"invalid configuration: {first}"
 

@@ -72,6 +72,8 @@ class PoseEstimate:
         roll: the query camera's estimated roll about its optical axis, degrees (the convention of
             :meth:`gen2sm.data.synthetic.Renderer.render`; the query was scored as
             ``load_view(..., roll=-roll)``); 0 unless the roll search is on (:mod:`gen2sm.search.roll`).
+        licenses: the licences of the models used, ``{"backbone": ..., "generator": ...}``
+            (:meth:`Gen2SM.licenses`; several weights are non-commercial).
     """
 
     elevation: float
@@ -87,6 +89,7 @@ class PoseEstimate:
     elevations: dict = dataclasses.field(default_factory=dict)
     search_loss: float | None = None
     roll: float = 0.0
+    licenses: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self, trace: bool = False) -> dict[str, Any]:
         """JSON-serialisable form (the trace only if asked)."""
@@ -104,6 +107,7 @@ class PoseEstimate:
             "initial_elevation": self.initial_elevation,
             "elevations": self.elevations,
             "roll": self.roll,
+            "licenses": dict(self.licenses),
         }
         if trace:
             out["trace"] = [e.to_dict() for e in self.trace]
@@ -195,6 +199,15 @@ class Gen2SM:
         lo, hi = cfg.get("bounds", {}).get("elevation", default["bounds"].elevation)
         return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", default["progress"])), cfg,
                    elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll)
+
+    def licenses(self) -> dict[str, str]:
+        """The licences of the models this estimator uses: ``{"backbone": ...}``, plus ``"generator"``
+        for a score with intermediate views (:attr:`gen2sm.scores.base.Score.uses_generator`)."""
+        out = {"backbone": str(self.backbone.capabilities.license)}
+        generator = getattr(self.score, "generator", None) if self.score.uses_generator else None
+        if generator is not None:
+            out["generator"] = generator.license_with(self.backbone)
+        return out
 
     # -- elevation ---------------------------------------------------------------------------------
     def estimate_elevation(self, view: View | Any) -> ElevationEstimate:
@@ -308,6 +321,7 @@ class Gen2SM:
                         "query": None if found is None else found.to_dict()},
             search_loss=result.loss,
             roll=-deroll if deroll else 0.0,
+            licenses=self.licenses(),
         )
 
     def estimate_many(

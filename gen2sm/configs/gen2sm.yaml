@@ -1,19 +1,20 @@
 # Primary config of gen2sm. Compose it with `Gen2SM.from_config(NAME, overrides=[...])` or
 # `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
 #
-# Groups choose implementations:   backbone=...  score=...  search=...  elevation=...  roll=...
+# Groups choose implementations:   backbone=...  generator=...  score=...  search=...  elevation=...  roll=...
 # Top-level knobs are shared by the implementations and set by presets (a search's own settings,
 # e.g. search.strategies.sgd.iterations, live in its node):
 defaults:
   - _self_
   - backbone: zero123_105000
+  - generator: backbone  # what makes the two-side score's intermediate views (zero123plus, sv3d, files)
   - search: grid_trust  # the paper preset brings the official grid_sgd
   - elevation: given
   - roll: none          # roll=grid also searches the query's in-plane roll
   - preset: paper
   - score: two_side     # after the preset: a score may choose the search it needs (score/one_side.yaml)
 
-n_views: 64            # N, intermediate views (two-side score)
+n_views: 64            # N, intermediate views of generator=backbone (two-side score)
 n_samples: 2           # M in search stages
 n_samples_refine: 2    # M in refine stages
 timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores' fixed timesteps (official)

@@ -6,8 +6,9 @@ DATASET is a dataset folder (E2VG's GSO or NAVI layout or gen2sm's folder format
 overrides exactly as for ``gen2sm estimate``.
 
 **Results** go to one JSON-lines file (the format :mod:`gen2sm.eval.report` reads): a header
-``{"kind": "header", "version", "name", "dataset", "config", "settings", "model"}`` — the composed
-configuration (interpolations unresolved), the evaluation settings and the model identity — then one
+``{"kind": "header", "version", "name", "dataset", "config", "settings", "model", "licenses"}`` — the composed
+configuration (interpolations unresolved), the evaluation settings, the model identity and the
+licences of the models used (:meth:`gen2sm.Gen2SM.licenses`: the scoring backbone's and the generator's) — then one
 ``{"kind": "pair", ...}`` line per pair with its rotation error (degrees), the viewpoint change δ, the
 elevation errors where the ground truth is known, the image files and the estimate.
 
@@ -49,7 +50,7 @@ import numpy as np
 from gen2sm.data.pose_pairs import PosePair
 from gen2sm.eval.results import read_result_lines
 
-__all__ = ["RESULTS_VERSION", "run_eval", "read_pairs", "pair_key", "results_header"]
+__all__ = ["RESULTS_VERSION", "pair_key", "read_pairs", "results_header", "run_eval"]
 
 RESULTS_VERSION = 1
 
@@ -334,7 +335,8 @@ def _evaluate(run: _Run, todo: list[list[PosePair]], shard: Path, known_elevatio
                disable=not progress, dynamic_ncols=True)
     with shard.open("a") as handle:
         if shard.stat().st_size == 0 or _read_lines(shard)[0] is None:
-            _append(handle, {**run.header, "model": _model_identity(run, todo, estimator)})
+            _append(handle, {**run.header, "model": _model_identity(run, todo, estimator),
+                             "licenses": estimator(todo[0][0].source).licenses() if todo else {}})
         for group in todo:
             est = estimator(group[0].source)
             ref_view = load_pair_view(group[0], "reference", known_elevations)  # the same image for the whole group

@@ -26,7 +26,7 @@ from gen2sm.images import View
 from gen2sm.scores.state import ReferenceState, class_path
 from gen2sm.search.base import Terms, autograd_value_and_grad
 
-__all__ = ["Score", "Objective", "BackboneScore", "Terms", "REFERENCE_INPUTS"]
+__all__ = ["REFERENCE_INPUTS", "BackboneScore", "Objective", "Score", "Terms"]
 
 #: how the reference image is framed for the model: the official 220-px generation thumbnail, or
 #: the same framing as the query
@@ -94,9 +94,13 @@ class Score(ABC):
         differentiable: whether its objectives have gradients in the pose (``value_and_grad``); a
             search with a gradient stage (:attr:`gen2sm.search.base.SearchStrategy.uses_gradient`)
             is refused for a score that has none.
+        uses_generator: whether its reference state holds intermediate views made by a generator
+            (:mod:`gen2sm.generators`; the score's ``generator`` attribute): the two-side score. A
+            generator configured for a score without one is refused at compose time.
     """
 
     differentiable: bool = True
+    uses_generator: bool = False
 
     @abstractmethod
     def prepare_reference(
@@ -131,7 +135,7 @@ class BackboneScore(Score):
     def config(self) -> dict:
         return {"reference_input": self.reference_input, "seed": self.seed}
 
-    def generator(self, offset: int) -> torch.Generator:
+    def rng(self, offset: int) -> torch.Generator:
         """A CPU generator seeded with ``seed + offset`` (one stream per kind of draw)."""
         return torch.Generator().manual_seed(self.seed + offset)
 
@@ -178,12 +182,12 @@ class BackboneScore(Score):
         """``(reference condition, query target latent (1, *latent) float32)`` for an objective against a state of
         :meth:`encoded_reference`, after checking the backbone and that the state is this score's with it.
 
-        The query's target is a posterior sample seeded by ``generator(2)`` (common to every candidate).
+        The query's target is a posterior sample seeded by ``rng(2)`` (common to every candidate).
         """
         self.check_backbone(backbone)
         state.check(backbone, self)
         with torch.no_grad():
-            q_x0 = backbone.encode_target(query.image[None].to(backbone.device), self.generator(2), [query.meta]).float()
+            q_x0 = backbone.encode_target(query.image[None].to(backbone.device), self.rng(2), [query.meta]).float()
         return self.reference_condition(backbone, state), q_x0
 
     def reference_condition(self, backbone: NovelViewBackbone, state: ReferenceState) -> Condition:

@@ -28,7 +28,7 @@ from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.diffusion import stratified_timesteps
 from gen2sm.scores.base import BackboneScore, Objective, Terms
 
-__all__ = ["RowBlock", "DenoiserObjective", "DenoisingScore", "mse_row_loss", "WEIGHTINGS"]
+__all__ = ["WEIGHTINGS", "DenoiserObjective", "DenoisingScore", "RowBlock", "mse_row_loss"]
 
 #: how the rows of the denoising scores are weighted (:class:`DenoisingScore`)
 WEIGHTINGS = ("eps", "x0")
@@ -313,7 +313,7 @@ class DenoisingScore(BackboneScore):
             raise ValueError(f"purpose must be 'search' or 'refine', got {purpose!r}")
         m = self.n_samples if purpose == "search" else self.n_samples_refine
         shape = (m, *backbone.capabilities.latent_shape)
-        noise = torch.randn(shape, generator=self.generator(100 if purpose == "search" else 101), dtype=torch.float32)
+        noise = torch.randn(shape, generator=self.rng(100 if purpose == "search" else 101), dtype=torch.float32)
         return noise.to(backbone.device), stratified_timesteps(m, self.timestep_range)
 
     @staticmethod

@@ -27,7 +27,7 @@ from gen2sm.images import View
 from gen2sm.scores.base import BackboneScore, Objective, Terms
 from gen2sm.scores.state import ReferenceState
 
-__all__ = ["GenerateMatchScore", "GenerateMatchObjective"]
+__all__ = ["GenerateMatchObjective", "GenerateMatchScore"]
 
 
 class GenerateMatchScore(BackboneScore):
@@ -76,7 +76,7 @@ class GenerateMatchScore(BackboneScore):
     def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> GenerateMatchObjective:
         """The generate-and-match objective of ``query`` against ``state``."""
         ref_cond, q_x0 = self.query_against_encoded_reference(backbone, state, query)
-        noise = torch.randn((1, *backbone.capabilities.latent_shape), generator=self.generator(100), dtype=torch.float32)
+        noise = torch.randn((1, *backbone.capabilities.latent_shape), generator=self.rng(100), dtype=torch.float32)
         return GenerateMatchObjective(self, backbone, ref_cond, state.elevation, q_x0, noise, state.reference.meta)
 
 
@@ -112,9 +112,9 @@ class GenerateMatchObjective(Objective):
                 self.reference_cond, self.reference_elevation, el, az, d_radius=dr,
                 steps=s.steps, guidance=s.guidance, eta=0.0, batch_size=s.batch_size,
                 initial_noise=self.noise.expand(k, *self.noise.shape[1:]).contiguous(),
-                generator=s.generator(100),
+                generator=s.rng(100),
             )
-            x = self.backbone.encode_target(out.images.to(dev), s.generator(3), out.meta).float()
+            x = self.backbone.encode_target(out.images.to(dev), s.rng(3), out.meta).float()
         self.rows += k * s.rows_per_candidate
         return (x - self.query_x0).pow(2).flatten(1).mean(1).double().cpu()
 

@@ -18,7 +18,9 @@ folder and read by :meth:`ReferenceState.load` without unpickling anything::
     state.json
         {"version": 1, "score": <class path>, "backbone": <identity>, "elevation": <degrees>,
          "reference": <View.state_info>, "info": {"config": <score settings>,
-         "views": {"elevation": [N], "azimuth": [N], "meta": [N dicts]} (two-side)}}
+         "views": {"elevation": [N], "azimuth": [N], "meta": [N dicts]},
+         "generator": <identity of the generator that made the views>,
+         "generator_license": <its licence> (two-side)}}
     intermediate_views.png     a contact sheet of views.image, for people (not read back)
 
 Files are written to temporary names and renamed, so an interrupted save never leaves a
@@ -43,7 +45,7 @@ from safetensors.torch import load_file, save_file
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
 
-__all__ = ["ReferenceState", "IntermediateViews", "STATE_VERSION", "class_path"]
+__all__ = ["STATE_VERSION", "IntermediateViews", "ReferenceState", "class_path"]
 
 STATE_VERSION = 1
 
@@ -129,6 +131,36 @@ class ReferenceState:
             cond=Condition.from_state(self.tensors, _VIEWS_COND),
             meta=list(v.get("meta", [])),
         )
+
+    @property
+    def generator(self) -> dict | None:
+        """Identity of the generator that made the intermediate views (:mod:`gen2sm.generators`), or ``None``."""
+        return self.info.get("generator")
+
+    def viewpoints(self) -> list[dict[str, float]]:
+        """``[{"elevation": …, "azimuth": …}, …]`` of the intermediate views, degrees (absolute elevation,
+        azimuth relative to the reference); empty for a state without them."""
+        views = self.info.get(_VIEWS_INFO)
+        if not views:
+            return []
+        return [{"elevation": float(e), "azimuth": float(a)} for e, a in zip(views["elevation"], views["azimuth"])]
+
+    def export_views(self, folder: str | os.PathLike) -> Path:
+        """Write the intermediate views in the format ``generator=files`` reads (:mod:`gen2sm.generators.files`).
+
+        The views are written as they are stored (8-bit, already framed for the scorer), so an estimator
+        with ``generator=files generator.path=FOLDER`` and the same scorer gives the same estimate.
+
+        Raises:
+            ValueError: the state holds no intermediate views.
+        """
+        from gen2sm.generators.files import write_views
+
+        views = self.views
+        if views is None:
+            raise ValueError(f"this reference state (score {self.score}) holds no intermediate views to export")
+        return write_views(folder, views.images, views.elevation, views.azimuth, framed=True,
+                           license=self.info.get("generator_license"), source=json.dumps(self.generator))
 
     @property
     def n_views(self) -> int:

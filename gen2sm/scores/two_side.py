@@ -1,10 +1,12 @@
 r"""The two-side score of Gen2SM (paper Eq. 5, both directions as the official code scores them).
 
-Reference side (once per reference, :meth:`TwoSideScore.prepare_reference`): generate the
-reference at the ``N`` Fibonacci-hemisphere intermediate viewpoints :math:`(\theta_i, \phi_i)`
-(absolute elevation, azimuth relative to the reference) with deltas
-:math:`(\theta_i - \theta_r, \phi_i, 0)`, then encode each generated view both as a condition and
-as a target latent (one seeded posterior sample).
+Reference side (once per reference, :meth:`TwoSideScore.prepare_reference`): the score's
+**generator** (:mod:`gen2sm.generators`) makes the intermediate views and their viewpoints
+:math:`(\theta_i, \phi_i)` (absolute elevation, azimuth relative to the reference) — by default the
+scoring backbone itself at the ``N`` Fibonacci-hemisphere viewpoints with deltas
+:math:`(\theta_i - \theta_r, \phi_i, 0)` (the paper's method), or Zero123++, SV3D or files at
+theirs — then each view is encoded both as a condition and as a target latent (one seeded posterior
+sample). Only the images and the viewpoints are used: any number of views at any viewpoints.
 
 Candidate side (:class:`TwoSideObjective`): for a candidate query viewpoint
 :math:`(\theta_q, \phi_q)` and intermediate view ``i``
@@ -28,14 +30,15 @@ from typing import Any
 
 import torch
 
-from gen2sm import geometry
-from gen2sm._checks import check_elevation, check_positive_int
+from gen2sm._checks import check_elevation
 from gen2sm.backbones.base import Condition, NovelViewBackbone
+from gen2sm.generators.backbone import BackboneGenerator
+from gen2sm.generators.base import Generator
 from gen2sm.images import View
 from gen2sm.scores.denoising import DenoiserObjective, DenoisingScore, RowBlock
 from gen2sm.scores.state import IntermediateViews, ReferenceState
 
-__all__ = ["TwoSideScore", "TwoSideObjective", "DIRECTIONS"]
+__all__ = ["DIRECTIONS", "TwoSideObjective", "TwoSideScore"]
 
 DIRECTIONS = ("both", "query_to_view", "view_to_query")
 
@@ -50,55 +53,50 @@ class TwoSideScore(DenoisingScore):
     """Gen2SM's two-side generate-and-match score.
 
     Args:
-        n_views: N, the number of intermediate views (paper 64).
+        generator: what makes the intermediate views (:class:`gen2sm.generators.Generator`);
+            ``None``: :class:`gen2sm.generators.BackboneGenerator` with its defaults (the scoring
+            backbone's own generations at the paper's 64 Fibonacci viewpoints) seeded by ``seed``.
         directions: ``"both"`` (official, search), ``"query_to_view"`` (paper) or ``"view_to_query"``.
         directions_refine: the same for refine stages (official: ``"both"``).
-        generation: keyword arguments of ``backbone.generate`` for the intermediate views
-            (official: ``steps=50, guidance=3.0, eta=1.0``; ``batch_size`` is the generation batch).
         encode_batch: images per encoder call when encoding the intermediate views.
-        band: elevation band ``(lo, hi)`` of the intermediate views in degrees (official: the upper
-            hemisphere ``(0, 90)``; ``(-90, 90)`` the whole sphere, for queries from below;
-            :func:`gen2sm.geometry.fibonacci_viewpoints`).
         **kwargs: see :class:`~gen2sm.scores.denoising.DenoisingScore` (``n_samples``, ``chunk_rows``, ...).
     """
 
+    #: its reference state holds intermediate views made by :attr:`generator`
+    uses_generator = True
+
     def __init__(
         self,
-        n_views: int = 64,
+        generator: Generator | None = None,
         directions: str = "both",
         directions_refine: str = "both",
-        generation: dict | None = None,
         encode_batch: int = 16,
-        band: tuple[float, float] | list[float] = (0.0, 90.0),
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        self.band = (float(band[0]), float(band[1]))
-        geometry.fibonacci_viewpoints(1, self.band)  # validates the band
-        self.n_views = check_positive_int(n_views, "n_views", integral_floats=False)
+        generator = BackboneGenerator(seed=self.seed) if generator is None else generator
+        if not isinstance(generator, Generator):
+            raise ValueError(f"generator must be a gen2sm.generators.Generator, got {type(generator).__name__}")
+        self.generator = generator
         self.directions = _check_direction(directions, "directions")
         self.directions_refine = _check_direction(directions_refine, "directions_refine")
-        self.generation = {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32, **dict(generation or {})}
         self.encode_batch = int(encode_batch)
 
     def config(self) -> dict:
         return {
             **super().config(),
-            "n_views": self.n_views,
             "directions": self.directions,
             "directions_refine": self.directions_refine,
-            "generation": dict(self.generation),
-            **({"band": list(self.band)} if self.band != (0.0, 90.0) else {}),
         }
 
     # -- reference side ----------------------------------------------------------------------------
     def prepare_reference(
         self, backbone: NovelViewBackbone, view: View, elevation: float, progress: bool = False
     ) -> ReferenceState:
-        """Generate and encode the ``n_views`` intermediate views of the reference.
+        """Make (:attr:`generator`) and encode the intermediate views of the reference.
 
         Args:
-            backbone: the novel-view model.
+            backbone: the novel-view model that scores.
             view: the reference view.
             elevation: reference elevation in degrees.
             progress: show a progress bar over the generation.
@@ -106,47 +104,44 @@ class TwoSideScore(DenoisingScore):
         Returns:
             A :class:`ReferenceState` whose :attr:`~ReferenceState.views` are the intermediate views
             (stored as ``views.image`` uint8 ``(N, 3, S, S)``, ``views.x0`` float32 target latents,
-            ``views.cond.*`` condition tensors, and the viewpoints in ``info["views"]``).
+            ``views.cond.*`` condition tensors, and the viewpoints in ``info["views"]``) and whose
+            ``info["generator"]`` is the generator's identity.
         """
         self.check_backbone(backbone)
         check_elevation(elevation, "reference elevation")
         elevation = float(elevation)
-        v_el, v_az = geometry.fibonacci_viewpoints(self.n_views, self.band)
-        ref_cond = backbone.encode(self.reference_image(view).to(backbone.device), [view.meta])
+        out = self.generator.generate(backbone, view, elevation, progress=progress)
         with torch.no_grad():
-            out = backbone.generate_at(
-                ref_cond, elevation, v_el, v_az, generator=self.generator(0), progress=progress, **self.generation
-            )
             # Views are stored as 8-bit images, as the official code re-reads them from PNG files.
             images_u8 = (out.images.float().clamp(0, 1) * 255).round().to(torch.uint8).cpu()
             images = images_u8.float() / 255.0
             cond = self.encode_chunked(backbone, images.to(backbone.device), out.meta, self.encode_batch)
             x0 = self.encode_target_chunked(
-                backbone, images.to(backbone.device), out.meta, self.encode_batch, self.generator(1)
+                backbone, images.to(backbone.device), out.meta, self.encode_batch, self.rng(1)
             )
-        views = IntermediateViews(v_el, v_az, images_u8, x0.float().cpu(), cond, out.meta)
-        return self.new_state(backbone, view, elevation, views.state_tensors(), {"views": views.state_info()})
+        views = IntermediateViews(out.elevation, out.azimuth, images_u8, x0.float().cpu(), cond, out.meta)
+        info = {"views": views.state_info(), "generator": self.generator.identity(), "generator_license": self.generator.license_with(backbone)}
+        return self.new_state(backbone, view, elevation, views.state_tensors(), info)
 
     # -- query side --------------------------------------------------------------------------------
     def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> TwoSideObjective:
         """The two-side objective of ``query`` against the prepared reference ``state`` (its search stage)."""
         self.check_backbone(backbone)
         state.check(backbone, self)
-        if state.info["config"]["n_views"] != self.n_views:
+        made_by, configured = state.info.get("generator"), self.generator.identity()
+        if made_by is None:
+            raise ValueError("this reference state records no generator of its intermediate views (an older gen2sm made it); "
+                             "prepare the reference again")
+        if made_by != configured:
             raise ValueError(
-                f"the reference state has {state.info['config']['n_views']} intermediate views but the score "
-                f"is configured for {self.n_views}; prepare the reference again"
-            )
-        if tuple(state.info["config"].get("band", (0.0, 90.0))) != self.band:
-            raise ValueError(
-                f"the reference state's intermediate views cover elevations {tuple(state.info['config'].get('band', (0.0, 90.0)))} "
-                f"but the score is configured for {self.band}; prepare the reference again"
+                f"the reference state's intermediate views were made by the generator {made_by} but the score is "
+                f"configured with {configured}; prepare the reference again (or configure the generator that made it)"
             )
         device = backbone.device
         with torch.no_grad():
             q_img = query.image[None].to(device)
             q_cond = backbone.encode(q_img, [query.meta])
-            q_x0 = backbone.encode_target(q_img, self.generator(2), [query.meta]).float()
+            q_x0 = backbone.encode_target(q_img, self.rng(2), [query.meta]).float()
         return TwoSideObjective(self, backbone, state.views.to(device), q_cond, q_x0, "search")
 
 

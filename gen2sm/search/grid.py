@@ -44,7 +44,7 @@ _OFFICIAL: dict[str, Any] = {
 
 SCHEDULES: dict[str, dict[str, Any]] = {
     "official": _OFFICIAL,
-    # the official rounds over the whole sphere (views from below: use with score.band=[-90, 90])
+    # the official rounds over the whole sphere (views from below: use with generator.band=[-90, 90])
     "sphere": {**_OFFICIAL, "coarse_elevation_bounds": (-88.0, 88.0), "final_elevation_bounds": (-88.0, 88.0),
                "uninformed_elevations": (-60.0, -30.0, 0.0, 30.0, 60.0)},
     "paper": {**_OFFICIAL, "final_elevation_offsets": (-20.0, -10.0, 10.0, 20.0)},

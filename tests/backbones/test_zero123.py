@@ -21,6 +21,7 @@ from gen2sm.backbones.zero123 import (
     random_components,
 )
 from gen2sm.backbones.zero123_io import load_zero123_components, save_zero123
+from gen2sm.generators import BackboneGenerator
 from gen2sm.images import load_view
 from gen2sm.scores import TwoSideScore
 
@@ -191,7 +192,7 @@ def test_max_rows_chunks_the_unet_calls(components):
 def test_generate_is_seeded_and_in_unit_range(model):
     cond = model.encode(images(1)).select(torch.zeros(3, dtype=torch.int64))
     d = torch.tensor([0.0, 0.3, -0.3])
-    run = lambda seed, eta=1.0: model.generate(cond, d, d, torch.zeros(3), steps=3, eta=eta, batch_size=2, generator=torch.Generator().manual_seed(seed))  # noqa: E731
+    run = lambda seed, eta=1.0: model.generate(cond, d, d, torch.zeros(3), steps=3, eta=eta, batch_size=2, generator=torch.Generator().manual_seed(seed))
     a, b, c = run(0), run(0), run(1)
     assert a.images.shape == (3, 3, 256, 256) and len(a.meta) == 3
     assert 0.0 <= float(a.images.min()) and float(a.images.max()) <= 1.0
@@ -203,7 +204,7 @@ def test_generate_is_seeded_and_in_unit_range(model):
 # -- residual plumbing ------------------------------------------------------------------------------
 def test_two_side_residual_is_zero_for_a_stub_unet_that_returns_the_true_noise(components):
     bb = Zero123Backbone.from_components(*components)
-    score = TwoSideScore(n_views=4, n_samples=2, generation={"steps": 2})
+    score = TwoSideScore(generator=BackboneGenerator(n_views=4, generation={"steps": 2}), n_samples=2)
     ref, query = load_view(images(1, 0)[0], elevation=30.0), load_view(images(1, 1)[0])
     state = score.prepare_reference(bb, ref, 30.0)
     f = score.objective(bb, state, query)
@@ -222,7 +223,7 @@ def test_two_side_residual_is_zero_for_a_stub_unet_that_returns_the_true_noise(c
 
 
 def test_two_side_score_end_to_end_on_the_tiny_model(model):
-    score = TwoSideScore(n_views=4, n_samples=2, chunk_rows=5, generation={"steps": 2})
+    score = TwoSideScore(generator=BackboneGenerator(n_views=4, generation={"steps": 2}), n_samples=2, chunk_rows=5)
     ref, query = load_view(images(1, 0)[0], elevation=30.0), load_view(images(1, 1)[0])
     state = score.prepare_reference(model, ref, 30.0)
     assert state.tensors["views.image"].shape == (4, 3, 256, 256)
@@ -330,7 +331,9 @@ def test_a_hub_id_without_a_cached_copy_fails_at_once():
 
 def test_zero123_xl_configuration_builds_the_859_5M_unet_on_the_meta_device():
     from diffusers import UNet2DConditionModel
-    from diffusers.loaders.single_file_utils import create_unet_diffusers_config_from_ldm
+    from diffusers.loaders.single_file_utils import (
+        create_unet_diffusers_config_from_ldm,
+    )
 
     from gen2sm.backbones.convert import ZERO123_LDM_CONFIG
 
@@ -357,7 +360,7 @@ def test_cli_estimate_with_a_zero123_xl_folder(folder, tmp_path, capsys):
 
     for i, name in enumerate(("ref.png", "query.png")):
         Image.fromarray((images(1, i)[0].permute(1, 2, 0).numpy() * 255).astype("uint8")).save(tmp_path / name)
-    fast = ["--config", "light", "n_views=2", "score.generation.steps=2", "--quiet"]
+    fast = ["--config", "light", "n_views=2", "generator.generation.steps=2", "--quiet"]
     rc = main(["estimate", str(tmp_path / "ref.png"), str(tmp_path / "query.png"), "--ref-elevation", "30", "--json",
                "backbone=zero123_xl", f"backbone.path={folder}", "backbone.device=cpu", *fast])
     assert rc == 0

@@ -24,7 +24,7 @@ def test_score_throughput(capsys):
 def test_gpu_timing_smoke(capsys):
     load("gpu_timing").main(
         ["--size", "tiny", "--device", "cpu", "--dtype", "float32", "--queries", "1", "--presets", "light", "--",
-         "n_views=2", "score.generation.steps=2"]
+         "n_views=2", "generator.generation.steps=2"]
     )
     out = capsys.readouterr().out
     assert "s/query" in out and "light" in out
@@ -101,3 +101,17 @@ def test_upright_readings_grow_apart_off_centre(capsys):
     assert near.size and far.size and float(sum(far) / far.size) > 2 * float(sum(near) / near.size)
     mod.main(["--boxes", "50"])
     assert "median" in capsys.readouterr().out
+
+
+def test_view_sets_benchmark_runs(tmp_path, capsys):
+    pytest.importorskip("pyrender")
+    import json
+
+    load("view_sets").main(["--objects", "1", "--queries", "1", "--strengths", "1", "--methods", "zero123plus_v1.2",
+                            "one_side", "--resolution", "8", "--render-size", "64", "--one-side-samples", "2",
+                            "--out", str(tmp_path)])
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert set(data["runs"]) == {"1/zero123plus_v1.2", "1/one_side"} and data["meta"]["views"]["sv3d_orbit"] == 21
+    table = (tmp_path / "table.md").read_text()
+    assert "| 1 | zero123plus_v1.2 | 6 | 1 |" in table and "random azimuth" in table and "no change" in table
+    assert "rows/query" in capsys.readouterr().out

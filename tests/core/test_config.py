@@ -8,6 +8,7 @@ from _toy import ToyBackbone, toy_view
 
 from gen2sm import Gen2SM
 from gen2sm.config import compose, instantiate_node
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import OneSideScore, Score, TwoSideScore
 from gen2sm.search import Chain, CMASearch, GridSearch, SearchStrategy, SGDRefine
 
@@ -19,10 +20,12 @@ def test_paper_preset_is_the_official_default():
     score = instantiate_node(cfg, "score", Score)
     search = instantiate_node(cfg, "search", SearchStrategy)
     assert isinstance(score, TwoSideScore)
-    assert (score.n_views, score.n_samples, score.n_samples_refine) == (64, 2, 2)
+    assert (score.generator.n_views, score.n_samples, score.n_samples_refine) == (64, 2, 2)
     assert score.directions == score.directions_refine == "both"
     assert score.timestep_range == (0.4, 0.43) and score.reference_input == "generation"
-    assert score.generation == {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32}
+    assert isinstance(score.generator, BackboneGenerator) and score.generator.layout == "fibonacci"
+    assert score.generator.generation == {"steps": 50, "guidance": 3.0, "eta": 1.0, "batch_size": 32}
+    assert score.generator.reference_input == "generation" and score.generator.seed == score.seed == 0
     grid, sgd = search.strategies
     assert isinstance(search, Chain) and isinstance(grid, GridSearch) and isinstance(sgd, SGDRefine)
     assert grid.schedule == "official" and grid.final_elevation_offsets == (-15.0, 15.0)
@@ -34,7 +37,7 @@ def test_light_preset_and_overrides_reach_the_objects():
                             "search.strategies.sgd.iterations=3"])
     score = instantiate_node(cfg, "score", Score)
     search = instantiate_node(cfg, "search", SearchStrategy)
-    assert (score.n_views, score.n_samples, score.n_samples_refine) == (16, 3, 1)
+    assert (score.generator.n_views, score.n_samples, score.n_samples_refine) == (16, 3, 1)
     assert isinstance(search.strategies[0], CMASearch) and search.strategies[1].lr == 10.0
     assert search.strategies[1].iterations == 3
     with pytest.raises(ValueError, match="unknown config key"):  # the SGD settings live in its stage, not at the top
@@ -62,7 +65,7 @@ def test_a_user_yaml_file_composes_with_the_shipped_groups(tmp_path):
     )
     cfg = compose(p)
     score = instantiate_node(cfg, "score", Score)
-    assert (score.n_views, score.n_samples) == (12, 5)
+    assert (score.generator.n_views, score.n_samples) == (12, 5)
 
 
 def test_errors_name_the_problem():
@@ -86,9 +89,15 @@ def test_errors_name_the_problem():
     cfg = compose("paper", ["score._target_=no_such_module.Score"])
     with pytest.raises(ValueError, match="cannot build 'score'"):
         instantiate_node(cfg, "score", Score)
-    cfg = compose("paper", ["score.n_views=0"])
+    cfg = compose("paper", ["generator.n_views=0"])
     with pytest.raises(ValueError, match="n_views"):
         instantiate_node(cfg, "score", Score)
+    with pytest.raises(ValueError, match="unknown config option.*generator/nope"):
+        compose("paper", ["generator=nope"])
+    with pytest.raises(ValueError, match="generator.path"):
+        Gen2SM.from_config("light", ["backbone=tiny_random", "generator=files"])  # the folder must be named
+    with pytest.raises(ValueError, match="(?s)generator=files makes intermediate views.*uses none"):
+        compose("light", ["score=one_side", "generator=files"])
 
 
 def test_a_third_party_plugin_is_loaded_by_an_override(monkeypatch):
@@ -97,11 +106,11 @@ def test_a_third_party_plugin_is_loaded_by_an_override(monkeypatch):
     score = instantiate_node(cfg, "score", Score)
     from huber_score import HuberTwoSideScore
 
-    assert isinstance(score, HuberTwoSideScore) and score.delta == 0.5 and score.n_views == 4
+    assert isinstance(score, HuberTwoSideScore) and score.delta == 0.5 and score.generator.n_views == 4
     # it runs end to end, and its loss differs from the plain score's
     bb = ToyBackbone()
     ref, query = toy_view(30.0, 0.0), toy_view(40.0, 90.0)
-    plain = TwoSideScore(n_views=4, n_samples=1)
+    plain = TwoSideScore(generator=BackboneGenerator(n_views=4), n_samples=1)
     st_h, st_p = score.prepare_reference(bb, ref, 30.0), plain.prepare_reference(bb, ref, 30.0)
     import torch
 
@@ -147,5 +156,5 @@ def test_roll_and_upright_reach_the_estimator():
     assert Gen2SM.from_config("paper", ["backbone=oracle", "backbone.mesh=duck"]).upright == "looked_at"
     with pytest.raises(ValueError, match="upright must be one of"):
         Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "upright=sideways"])
-    score = instantiate_node(compose("light", ["score.band=[-90,90]", "search.strategies.grid.schedule=sphere"]), "score", Score)
-    assert score.band == (-90.0, 90.0)
+    score = instantiate_node(compose("light", ["generator.band=[-90,90]", "search.strategies.grid.schedule=sphere"]), "score", Score)
+    assert score.generator.band == (-90.0, 90.0)

@@ -34,6 +34,12 @@ HOMES = {
     "gen2sm.elevation.GivenElevation": "elevation=given",
     "gen2sm.elevation.One2345Elevation": "elevation=one2345",
     "gen2sm.search.RollSearch": "roll=grid",
+    "gen2sm.generators.BackboneGenerator": "generator=backbone",
+    "gen2sm.generators.FilesGenerator": "generator=files",
+    "gen2sm.generators.zero123plus.Zero123PlusGenerator.from_pretrained": "generator=zero123plus",
+    "gen2sm.generators.zero123plus.Zero123PlusGenerator.random": "generator=zero123plus_tiny_random",
+    "gen2sm.generators.sv3d.SV3DGenerator.from_pretrained": "generator=sv3d",
+    "gen2sm.generators.sv3d.SV3DGenerator.random": "generator=sv3d_tiny_random",
 }
 #: nodes with a mandatory value, and what the test sets it to
 REQUIRED = {"backbone=oracle": ["backbone.mesh=duck"]}
@@ -53,7 +59,7 @@ def _nodes(node, path=()):
 
 
 def _every_option():
-    for group in ("backbone", "score", "search", "elevation", "roll"):
+    for group in ("backbone", "generator", "score", "search", "elevation", "roll"):
         for name in available(group):
             yield f"{group}={name}"
 
@@ -92,6 +98,8 @@ def _state(obj) -> dict:
     for k, v in vars(obj).items():
         if hasattr(v, "config") and callable(v.config):
             out[k] = v.config()
+        elif hasattr(v, "identity") and callable(v.identity):  # a generator
+            out[k] = v.identity()
         elif isinstance(v, (bool, int, float, str, tuple, list, dict, type(None))):
             out[k] = _plain(v)
     return out
@@ -123,17 +131,18 @@ def test_the_home_option_sets_the_constructor_defaults(target, option):
 
 @pytest.mark.parametrize("option", ["score=two_side", "score=one_side", "score=generate_match", "elevation=given",
                                     "elevation=one2345", "roll=grid", "search=grid", "search=grid_trust", "search=grid_sgd",
-                                    "search=cma_sgd"])
+                                    "search=cma_sgd", "generator=backbone"])
 def test_objects_built_by_their_home_option_equal_the_default_objects(option):
     """Beyond the signatures: what the constructors make of their defaults (e.g. ``generation=None``)."""
     group = option.split("=")[0]
     cfg = _compose(option)
     from gen2sm.elevation import ElevationEstimator
+    from gen2sm.generators import Generator
     from gen2sm.scores.base import Score
     from gen2sm.search.base import SearchStrategy
     from gen2sm.search.roll import RollSearch
 
-    kind = {"score": Score, "search": SearchStrategy, "elevation": ElevationEstimator, "roll": RollSearch}[group]
+    kind = {"generator": Generator, "score": Score, "search": SearchStrategy, "elevation": ElevationEstimator, "roll": RollSearch}[group]
     built = instantiate_node(cfg, group, kind)
     members = built.strategies if group == "search" else [built]
     for member in members:

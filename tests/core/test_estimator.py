@@ -7,13 +7,14 @@ import torch
 from _toy import ToyBackbone, toy_view
 
 from gen2sm import Gen2SM, PoseEstimate, ReferenceState, geometry
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import TwoSideScore
 from gen2sm.search import Chain, GridSearch, SGDRefine
 
 
 @pytest.fixture()
 def est():
-    score = TwoSideScore(n_views=8, n_samples=1, n_samples_refine=1)
+    score = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=1, n_samples_refine=1)
     search = Chain([GridSearch(), SGDRefine(iterations=4)])
     return Gen2SM(ToyBackbone(), score, search, progress=False)
 

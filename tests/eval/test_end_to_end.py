@@ -14,8 +14,8 @@ import pytest
 pytest.importorskip("pyrender")
 pytest.importorskip("pybullet_data")
 
-from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
-from gen2sm.eval.synthetic import run_oracle_pairs, summarize  # noqa: E402
+from gen2sm.data.pairs import synthetic_pairs
+from gen2sm.eval.synthetic import run_oracle_pairs, summarize
 
 OBJECTS = ["procedural:0", "procedural:1", "procedural:2", "duck"]
 PAIRS = synthetic_pairs(OBJECTS, queries_per_object=3, seed=0)
@@ -61,7 +61,7 @@ def test_rolled_queries_and_views_from_below():
                             query_roll=(-40.0, 40.0))
     assert any(p.query[0] < 0 for p in pairs)
     results = run_oracle_pairs(pairs, "light", ["n_views=8", "backbone.lighting=flat", "backbone.resolution=16", "roll=grid",
-                                                "roll.step=20", "score.band=[-90,90]", "search.strategies.grid.schedule=sphere"],
+                                                "roll.step=20", "generator.band=[-90,90]", "search.strategies.grid.schedule=sphere"],
                                known_query_elevation=True)
     errors = [r.rotation_error for r in results]
     assert statistics.median(errors) < 3.0 and max(errors) < 8.0, errors

@@ -43,6 +43,7 @@ def test_eval_writes_a_header_and_one_line_per_pair(dataset, tmp_path):
     rows = _lines(out)
     assert rows[0]["kind"] == "header" and rows[0]["config"]["score"]["_target_"].endswith("OneSideScore")
     assert rows[0]["settings"]["overrides"] == FAST and rows[0]["model"]["mesh"].startswith("per object")
+    assert rows[0]["licenses"] == {"backbone": "n/a (renders a known mesh)"}  # one-side: no generator
     pairs = read_pairs(dataset)
     assert [pair_key(r) for r in rows[1:]] == [pair_key(p) for p in pairs]  # every pair once, in the dataset's order
     assert all(r["rotation_error"] < 5.0 for r in rows[1:])  # the oracle: exact up to the grid

@@ -6,6 +6,7 @@ import pytest
 import torch
 from _toy import ToyBackbone, toy_view
 
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import OneSideScore, ReferenceState
 
 REF = (25.0, 10.0)
@@ -69,6 +70,6 @@ def test_a_two_side_state_is_refused(setup):
     from gen2sm.scores import TwoSideScore
 
     bb, score, _, query = setup
-    other = TwoSideScore(n_views=4).prepare_reference(bb, toy_view(*REF), REF[0])
+    other = TwoSideScore(generator=BackboneGenerator(n_views=4)).prepare_reference(bb, toy_view(*REF), REF[0])
     with pytest.raises(ValueError, match="prepared by score"):
         score.objective(bb, other, query)

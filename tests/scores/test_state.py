@@ -5,12 +5,13 @@ import torch
 from _toy import ToyBackbone, toy_view
 
 from gen2sm import geometry
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import IntermediateViews, OneSideScore, ReferenceState, TwoSideScore
 
 
 def test_the_intermediate_views_are_a_typed_attribute(tmp_path):
     bb = ToyBackbone()
-    state = TwoSideScore(n_views=6).prepare_reference(bb, toy_view(30.0, 40.0), 30.0)
+    state = TwoSideScore(generator=BackboneGenerator(n_views=6)).prepare_reference(bb, toy_view(30.0, 40.0), 30.0)
     views = state.views
     assert isinstance(views, IntermediateViews) and len(views) == 6 == state.n_views
     el, az = geometry.fibonacci_viewpoints(6)

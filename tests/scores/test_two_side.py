@@ -8,6 +8,7 @@ from _toy import ToyBackbone, features, toy_view
 
 from gen2sm import geometry
 from gen2sm.diffusion import stratified_timesteps
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import ReferenceState, TwoSideScore
 
 REF = (30.0, 40.0)  # true viewpoint of the reference (elevation, absolute azimuth)
@@ -17,7 +18,7 @@ QUERY = (45.0, 40.0 + 110.0)  # the query: 110 degrees of azimuth from the refer
 @pytest.fixture()
 def setup():
     bb = ToyBackbone()
-    score = TwoSideScore(n_views=8, n_samples=2, n_samples_refine=3, chunk_rows=7)
+    score = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=2, n_samples_refine=3, chunk_rows=7)
     ref = toy_view(*REF)
     state = score.prepare_reference(bb, ref, REF[0])
     query = toy_view(*QUERY)
@@ -72,7 +73,7 @@ def test_rows_directions_and_chunking(setup):
     assert sum(c["rows"] for c in bb.calls) == rows
     assert max(c["rows"] for c in bb.calls) <= 7
     assert len(bb.calls) == 2 * math.ceil(rows / 2 / 7)  # each direction is chunked on its own
-    one = TwoSideScore(n_views=8, n_samples=2, directions="query_to_view", chunk_rows=1000)
+    one = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=2, directions="query_to_view", chunk_rows=1000)
     g = one.objective(bb, state.__class__(**{**state.__dict__, "score": state.score}), query)
     bb.calls.clear()
     g(torch.tensor([10.0]), torch.tensor([0.0]))
@@ -83,7 +84,7 @@ def test_chunk_size_and_batching_do_not_change_the_loss(setup):
     bb, score, state, query = setup
     el, az = torch.tensor([5.0, 33.0, 61.0]), torch.tensor([300.0, 12.0, 140.0])
     small = score.objective(bb, state, query)(el, az)
-    big = TwoSideScore(n_views=8, n_samples=2, chunk_rows=4096).objective(bb, state, query)(el, az)
+    big = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=2, chunk_rows=4096).objective(bb, state, query)(el, az)
     single = torch.cat([score.objective(bb, state, query)(el[i : i + 1], az[i : i + 1]) for i in range(3)])
     assert torch.allclose(small, big, rtol=1e-6, atol=1e-12)
     assert torch.allclose(small, single, rtol=1e-6, atol=1e-12)
@@ -99,7 +100,7 @@ def test_deltas_and_condition_elevation(setup, monkeypatch):
         return orig(x_t, t, cond, de, da, dr, ce)
 
     monkeypatch.setattr(bb, "predict_noise", spy)
-    f = TwoSideScore(n_views=8, n_samples=1, chunk_rows=10_000).objective(bb, state, query)
+    f = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=1, chunk_rows=10_000).objective(bb, state, query)
     el_c, az_c, dr_c = 20.0, 70.0, 0.05
     f(torch.tensor([el_c]), torch.tensor([az_c]), torch.tensor([dr_c]))
     v_el, v_az = (torch.tensor(state.info["views"][k], dtype=torch.float64) for k in ("elevation", "azimuth"))
@@ -119,7 +120,7 @@ def test_deltas_and_condition_elevation(setup, monkeypatch):
 
 def test_noise_and_timesteps_are_shared_by_all_rows(setup):
     bb, score, state, query = setup
-    f = TwoSideScore(n_views=8, n_samples=2, chunk_rows=10_000).objective(bb, state, query)
+    f = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=2, chunk_rows=10_000).objective(bb, state, query)
     bb.calls.clear()
     f(torch.tensor([10.0, 50.0]), torch.tensor([0.0, 200.0]))
     ab = bb.alphas_cumprod
@@ -174,7 +175,7 @@ def test_determinism_and_seed(setup):
     el, az = torch.tensor([20.0]), torch.tensor([30.0])
     a = score.objective(bb, state, query)(el, az)
     b = score.objective(bb, state, query)(el, az)
-    c = TwoSideScore(n_views=8, n_samples=2, seed=5).objective(bb, state, query)(el, az)
+    c = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=2, seed=5).objective(bb, state, query)(el, az)
     assert torch.equal(a, b)
     assert not torch.equal(a, c)
 
@@ -208,7 +209,7 @@ def test_state_save_load_round_trip(setup, tmp_path):
 def test_mismatches_are_refused(setup, tmp_path):
     bb, score, state, query = setup
     with pytest.raises(ValueError, match="intermediate views"):
-        TwoSideScore(n_views=16).objective(bb, state, query)
+        TwoSideScore(generator=BackboneGenerator(n_views=16)).objective(bb, state, query)
     other = ToyBackbone(image_size=8)
     other.identity = lambda: {"class": "other"}
     with pytest.raises(ValueError, match="another backbone"):
@@ -220,7 +221,7 @@ def test_mismatches_are_refused(setup, tmp_path):
     with pytest.raises(ValueError, match="directions"):
         TwoSideScore(directions="sideways")
     with pytest.raises(ValueError, match="n_views"):
-        TwoSideScore(n_views=0)
+        TwoSideScore(generator=BackboneGenerator(n_views=0))
     with pytest.raises(ValueError, match="not a reference state"):
         ReferenceState.load(tmp_path)
 
@@ -255,19 +256,19 @@ def test_features_helper_is_a_bowl():
 def test_views_from_below_over_the_sphere():
     # intermediate views over the whole sphere, a query from below: the loss is still exact at the truth
     bb = ToyBackbone()
-    score = TwoSideScore(n_views=16, n_samples=1, band=(-90.0, 90.0))
+    score = TwoSideScore(generator=BackboneGenerator(n_views=16, band=(-90.0, 90.0)), n_samples=1)
     ref = toy_view(20.0, 0.0)
     state = score.prepare_reference(bb, ref, 20.0)
     el = torch.tensor(state.info["views"]["elevation"])
-    assert int((el < 0).sum()) == 8 and state.info["config"]["band"] == [-90.0, 90.0]
+    assert int((el < 0).sum()) == 8 and state.generator["band"] == [-90.0, 90.0]
     gen = bb.generated[0]  # generation deltas reach below the equator: theta_i - theta_r < -20 degrees
     assert float(gen["d_elevation"].min()) == pytest.approx(math.radians(-90.0 - 20.0), abs=1e-6)
     f = score.objective(bb, state, toy_view(-35.0, 150.0))
     loss = f(torch.tensor([-35.0, -25.0, 35.0]), torch.tensor([150.0, 150.0, 150.0]))
     assert loss[0] < 1e-10 and loss[1] > 1e-4 and loss[2] > 1e-4
     # a state made for the upper hemisphere is refused by a sphere score, and the reverse
-    upper = TwoSideScore(n_views=16, n_samples=1).prepare_reference(bb, ref, 20.0)
-    with pytest.raises(ValueError, match="cover elevations"):
+    upper = TwoSideScore(generator=BackboneGenerator(n_views=16), n_samples=1).prepare_reference(bb, ref, 20.0)
+    with pytest.raises(ValueError, match="made by the generator"):
         score.objective(bb, upper, toy_view(-35.0, 150.0))
     with pytest.raises(ValueError, match="band"):
-        TwoSideScore(band=(30.0, 10.0))
+        BackboneGenerator(band=(30.0, 10.0))

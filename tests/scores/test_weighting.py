@@ -5,11 +5,12 @@ import torch
 from _toy import ToyBackbone, toy_view
 
 from gen2sm.config import compose, instantiate_node
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import OneSideScore, TwoSideScore
 from gen2sm.scores.base import Score
 
 
-@pytest.mark.parametrize("cls", [OneSideScore, lambda **kw: TwoSideScore(n_views=4, **kw)])
+@pytest.mark.parametrize("cls", [OneSideScore, lambda **kw: TwoSideScore(generator=BackboneGenerator(n_views=4), **kw)])
 def test_x0_weighting_scales_each_timestep_by_its_inverse_snr(cls):
     bb = ToyBackbone()
     ref, query = toy_view(30.0, 40.0), toy_view(45.0, 120.0)

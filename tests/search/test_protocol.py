@@ -4,12 +4,13 @@ import pytest
 import torch
 from _toy import Quadratic, ToyBackbone, toy_view
 
+from gen2sm.generators import BackboneGenerator
 from gen2sm.scores import GenerateMatchScore, OneSideScore, TwoSideScore
 from gen2sm.search import Candidate, GridSearch, SearchObjective
 from gen2sm.search.base import as_search_objective, autograd_value_and_grad
 
 
-@pytest.mark.parametrize("score", [TwoSideScore(n_views=4), OneSideScore()])
+@pytest.mark.parametrize("score", [TwoSideScore(generator=BackboneGenerator(n_views=4)), OneSideScore()])
 def test_score_objectives_implement_the_protocol(score):
     bb = ToyBackbone()
     state = score.prepare_reference(bb, toy_view(30.0, 40.0), 30.0)

@@ -2,7 +2,7 @@
 # Gen2SM's two-side score, official variant: both directions (query->view and view->query).
 score:
   _target_: gen2sm.scores.TwoSideScore
-  n_views: ${n_views}
+  generator: ${generator}   # the intermediate views (generator=...: backbone, zero123plus, sv3d, files)
   n_samples: ${n_samples}
   n_samples_refine: ${n_samples_refine}
   directions: both
@@ -14,9 +14,3 @@ score:
   reference_input: generation
   seed: ${seed}
   encode_batch: 16
-  band: [0.0, 90.0]   # elevations of the intermediate views (official: upper hemisphere); [-90, 90] for views from below
-  generation:
-    steps: 50
-    guidance: 3.0
-    eta: 1.0
-    batch_size: 32
