@@ -17,7 +17,7 @@ Every method searches with the official coarse-to-fine grid only (``search=grid`
 query's true elevation (as the official code starts from an elevation estimate), M samples per
 term; rows per query are reported. The pairs are the accuracy benchmark's track d
 (``benchmarks/accuracy.py``: held-out procedural objects, seed fixed before any result). Results go to
-``--out`` after every pair (``results.json``, ``table.md``). Example::
+``--out`` after every pair (``results.json``, ``table.md``; ``layouts.png`` at the end). Example::
 
     python benchmarks/view_sets.py --objects 8 --queries 3 --strengths 0 1 --out benchmarks/results/view_sets
 """
@@ -97,6 +97,37 @@ def write(out: Path, runs: dict[str, list[PairResult]], meta: dict, summary) -> 
     return table
 
 
+def plot_layouts(out: Path, reference_elevation: float = 30.0) -> Path:
+    """``layouts.png``: where each view set's views sit (azimuth relative to the reference, absolute elevation)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gen2sm.generators.layouts import layout
+
+    sets = {"Zero123++ v1.2 (6)": layout("zero123plus_v1.2", reference_elevation),
+            f"SV3D orbit at {reference_elevation:g}° (21)": layout("sv3d_orbit", reference_elevation),
+            "Fibonacci 6": layout("fibonacci", reference_elevation, 6), "Fibonacci 21": layout("fibonacci", reference_elevation, 21),
+            "Fibonacci 64": layout("fibonacci", reference_elevation, 64)}
+    fig, axes = plt.subplots(1, len(sets), figsize=(3.0 * len(sets), 2.6), sharey=True)
+    for ax, (name, (el, az)) in zip(axes, sets.items()):
+        ax.scatter(az.numpy(), el.numpy(), s=12)
+        ax.scatter([0.0], [reference_elevation], marker="*", s=80, c="red", label="reference")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlim(0, 360)
+        ax.set_xticks([0, 90, 180, 270, 360])
+        ax.set_ylim(-30, 90)
+        ax.set_xlabel("azimuth (°)")
+    axes[0].set_ylabel("elevation (°)")
+    axes[0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "layouts.png", dpi=100)
+    plt.close(fig)
+    return out / "layouts.png"
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--objects", type=int, default=8)
@@ -144,6 +175,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{key:>22}: acc@30 {100 * s['acc30']:5.1f}%  median {s['median']:6.1f}°  {s['rows_per_query']:.0f} rows/q  "
                   f"{time.time() - t0:.0f} s", flush=True)
     print(write(out, runs, meta, acc.summary))
+    print(f"view layouts: {plot_layouts(out)}")
 
 
 if __name__ == "__main__":

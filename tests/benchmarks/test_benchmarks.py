@@ -114,4 +114,4 @@ def test_view_sets_benchmark_runs(tmp_path, capsys):
     assert set(data["runs"]) == {"1/zero123plus_v1.2", "1/one_side"} and data["meta"]["views"]["sv3d_orbit"] == 21
     table = (tmp_path / "table.md").read_text()
     assert "| 1 | zero123plus_v1.2 | 6 | 1 |" in table and "random azimuth" in table and "no change" in table
-    assert "rows/query" in capsys.readouterr().out
+    assert "rows/query" in capsys.readouterr().out and (tmp_path / "layouts.png").is_file()
