@@ -17,6 +17,11 @@ Sources:
   ``linspace(0, 360, 22)[1:] mod 360`` (17.14°, …, 342.86°, then 0° for frame 20), relative to frame 20;
   per-frame elevations absolute (the polar angle given to the model is ``90° − elevation``). gen2sm's
   default orbit keeps the reference's elevation on every frame.
+
+**Unconfirmed**: no source states whether Zero123++'s or SV3D's azimuths turn counter-clockwise seen
+from +z, as gen2sm's do; their published azimuths are used as gen2sm azimuths as they are. Were a
+model to turn the other way, its views would be mirrored (azimuth → −azimuth): check it on a first
+run with real weights on a render of known pose.
 """
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ Weights folder: the [P1] diffusers layout (``unet/``, ``vae/``, ``image_encoder/
 Non-Commercial Community License (``LICENSE-SV3D``; the current Hub card names the Stability AI
 Community License), the sgm code is MIT [S1].
 
-Unconfirmed (sheet): whether SV3D's azimuth turns the same way as gen2sm's (counter-clockwise seen
+Unconfirmed (no source states it): whether SV3D's azimuth turns the same way as gen2sm's (counter-clockwise seen
 from +z) — the orbit's azimuths are used as gen2sm azimuths as they are; the 33.8° FOV; whether the
 port's SD-1.5 VAE equals SV3D's own first stage.
 
