@@ -39,8 +39,12 @@ from gen2sm._checks import check_elevation, check_finite
 
 __all__ = [
     "View", "LookAt", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image",
-    "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta",
+    "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta", "MODEL_INPUTS",
 ]
+
+#: the two framings of a prepared view fed to a model: ``"generation"`` (:attr:`View.generation_image`,
+#: the official 220-px generation input) or ``"score"`` (:attr:`View.image`, the score input); :meth:`View.model_input`
+MODEL_INPUTS = ("generation", "score")
 
 #: Name of the PNG text chunk that carries a synthetic render's metadata (true viewpoint, K, pose);
 #: :func:`gen2sm.data.synthetic.save_render` writes it, :func:`read_render_meta` and :func:`read_image` read it.
@@ -132,6 +136,16 @@ class View:
     def size(self) -> int:
         """Side of the square model-size images in pixels."""
         return int(self.image.shape[-1])
+
+    def model_input(self, framing: str) -> torch.Tensor:
+        """The image fed to a model in one of :data:`MODEL_INPUTS`: ``generation_image`` or ``image``, ``(3, size, size)``.
+
+        Raises:
+            ValueError: another framing.
+        """
+        if framing not in MODEL_INPUTS:
+            raise ValueError(f"the framing must be one of {MODEL_INPUTS}, got {framing!r}")
+        return self.generation_image if framing == "generation" else self.image
 
     def with_elevation(self, elevation: float | None) -> View:
         """A copy of this view with another known elevation (degrees, within [-90, 90])."""

@@ -55,6 +55,7 @@ from tqdm.auto import tqdm
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_positive_int
 from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
+from gen2sm.images import MODEL_INPUTS
 from gen2sm.matching import build_matcher
 from gen2sm.matching.base import Matcher, Matches
 
@@ -300,7 +301,7 @@ class One2345Elevation(ElevationEstimator):
             raise ValueError("coarse_step, fine_step and max_error must be positive")
         if focal is not None and not focal > 0:
             raise ValueError(f"focal must be positive, got {focal}")
-        if reference_input not in ("generation", "score"):
+        if reference_input not in MODEL_INPUTS:
             raise ValueError(f"reference_input must be 'generation' or 'score', got {reference_input!r}")
         check_elevation(fallback, "fallback")
         check_elevation(prior_elevation, "prior_elevation")
@@ -327,7 +328,7 @@ class One2345Elevation(ElevationEstimator):
     # -- the four views and their matches ----------------------------------------------------------
     def generate_views(self, backbone: Any, view: Any, repeat: int = 0, progress: bool = False) -> tuple[torch.Tensor, list[np.ndarray]]:
         """The four generated views of one repeat: ``(4, 3, S, S)`` float in [0, 1] (8-bit values) and their ``K`` s."""
-        image = view.generation_image if self.reference_input == "generation" else view.image
+        image = view.model_input(self.reference_input)
         dev = backbone.device
         d = torch.tensor(OFFSETS, dtype=torch.float64) * self.offset
         with torch.no_grad():

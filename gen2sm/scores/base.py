@@ -22,15 +22,15 @@ import torch
 
 from gen2sm._checks import as_float_tensor, check_elevation, check_finite
 from gen2sm.backbones.base import Condition, NovelViewBackbone
-from gen2sm.images import View
+from gen2sm.images import MODEL_INPUTS, View
 from gen2sm.scores.state import ReferenceState, class_path
 from gen2sm.search.base import Terms, autograd_value_and_grad
 
 __all__ = ["REFERENCE_INPUTS", "BackboneScore", "Objective", "Score", "Terms"]
 
 #: how the reference image is framed for the model: the official 220-px generation thumbnail, or
-#: the same framing as the query
-REFERENCE_INPUTS = ("generation", "score")
+#: the same framing as the query (:meth:`gen2sm.images.View.model_input`)
+REFERENCE_INPUTS = MODEL_INPUTS
 
 
 class Objective(ABC):
@@ -141,8 +141,7 @@ class BackboneScore(Score):
 
     def reference_image(self, view: View) -> torch.Tensor:
         """The reference image fed to the model, ``(1, 3, S, S)``."""
-        img = view.generation_image if self.reference_input == "generation" else view.image
-        return img[None]
+        return view.model_input(self.reference_input)[None]
 
     @staticmethod
     def check_backbone(backbone: NovelViewBackbone) -> None:
