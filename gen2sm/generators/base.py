@@ -197,7 +197,7 @@ def frame_views(
     """
     from gen2sm.images import look_at_warp_and_camera, score_image
 
-    x = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images).detach().float().cpu()
+    x = torch.as_tensor(images).detach().float().cpu()
     if x.ndim != 4 or x.shape[1] != 3:
         raise ValueError(f"images must have shape (N, 3, H, W), got {tuple(x.shape)}")
     el = torch.as_tensor(elevation, dtype=torch.float64).reshape(-1)
@@ -210,7 +210,7 @@ def frame_views(
     for i in range(n):
         rgb = (x[i].clamp(0, 1).permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
         if alpha is not None:
-            m = np.asarray(torch.as_tensor(np.asarray(alpha[i]) if not isinstance(alpha, torch.Tensor) else alpha[i]).float()) > 0.5
+            m = torch.as_tensor(alpha[i]).detach().float().cpu().numpy() > 0.5
         else:
             m = matte(rgb, background, tolerance)
         if m.mean() < min_object_fraction or m.all():

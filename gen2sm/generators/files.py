@@ -28,6 +28,7 @@ keys, no views, a missing or unreadable image, images of different sizes, an ele
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -65,7 +66,8 @@ def read_views(path: str | os.PathLike) -> dict[str, Any]:
     Returns:
         ``images`` ``(N, 3, H, W)`` float32 in [0, 1]; ``alpha`` ``(N, H, W)`` float32 or ``None`` (RGB
         files); ``elevation``, ``azimuth`` ``(N,)`` float64 degrees; ``fov`` (float or ``None``);
-        ``framed`` (bool); ``license`` and ``source`` (strings or ``None``).
+        ``framed`` (bool); ``license`` and ``source`` (strings or ``None``); ``digest``: the first 16 hex
+        digits of the SHA-256 of ``views.json`` and every image file it lists, in order.
 
     Raises:
         ValueError: one line naming what is wrong with the folder and what to do.
@@ -78,8 +80,10 @@ def read_views(path: str | os.PathLike) -> dict[str, Any]:
     jpath = folder / "views.json"
     if not jpath.is_file():
         raise ValueError(f"'{folder}' has no views.json; write {{\"views\": [{{\"image\": \"000.png\", \"elevation\": 20.0, \"azimuth\": 30.0}}, ...]}} there")
+    raw = jpath.read_bytes()
+    digest = hashlib.sha256(raw)
     try:
-        doc = json.loads(jpath.read_text())
+        doc = json.loads(raw.decode())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"'{jpath}' is not valid JSON: {exc}") from exc
     if not isinstance(doc, dict) or "views" not in doc:
@@ -106,7 +110,9 @@ def read_views(path: str | os.PathLike) -> dict[str, Any]:
         if not ipath.is_file():
             raise ValueError(f"{where}: image file '{ipath}' does not exist")
         try:
-            with Image.open(ipath) as im:
+            data = ipath.read_bytes()
+            digest.update(data)
+            with Image.open(io.BytesIO(data)) as im:
                 im.load()
                 has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
                 arr = np.asarray(im.convert("RGBA" if has_alpha else "RGB"))
@@ -132,7 +138,7 @@ def read_views(path: str | os.PathLike) -> dict[str, Any]:
     return {
         "images": x, "alpha": alpha, "elevation": torch.tensor(el, dtype=torch.float64),
         "azimuth": torch.tensor(az, dtype=torch.float64), "fov": None if fov is None else float(fov), "framed": framed,
-        "license": doc.get("license"), "source": doc.get("source"),
+        "license": doc.get("license"), "source": doc.get("source"), "digest": digest.hexdigest()[:16],
     }
 
 
@@ -217,15 +223,11 @@ class FilesGenerator(Generator):
         return str(self._views().get("license") or "unknown (views read from files: see what made them)")
 
     def digest(self) -> str:
-        """SHA-256 of ``views.json`` and every image file it lists (a changed folder is another generator)."""
-        doc = json.loads((self.path / "views.json").read_text())
-        h = hashlib.sha256((self.path / "views.json").read_bytes())
-        for entry in doc["views"]:
-            h.update((self.path / str(entry["image"])).read_bytes())
-        return h.hexdigest()[:16]
+        """SHA-256 (16 hex digits) of ``views.json`` and every image file it lists, as read (a changed folder is
+        another generator); computed once, from the bytes :func:`read_views` reads."""
+        return str(self._views()["digest"])
 
     def identity(self) -> dict[str, Any]:
-        self._views()  # a bad folder is reported before anything is compared
         return {**super().identity(), "path": str(self.path.resolve()), "digest": self.digest(), "fov": self.fov,
                 "tolerance": self.tolerance}
 
