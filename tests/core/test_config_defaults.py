@@ -70,18 +70,29 @@ def _target(path: str):
     return get_object(path)
 
 
-def _signature_defaults(target) -> dict:
-    """Keyword defaults of ``target``, following ``**kwargs`` into the bases' and the class's ``__init__``."""
+def _signature_chain(target) -> list:
+    """``target`` and, following ``**kwargs``, the bases' and the class's ``__init__``."""
     fns = [target]
     owner = getattr(target, "__self__", None)  # a classmethod loader passes **kwargs on to the class
     for cls in (target.__mro__ if inspect.isclass(target) else (owner.__mro__ if inspect.isclass(owner) else ())):
         fns.append(cls.__init__)
+    return fns
+
+
+def _signature_defaults(target) -> dict:
+    """Keyword defaults of ``target``, following ``**kwargs`` into the bases' and the class's ``__init__``."""
     out: dict = {}
-    for fn in fns:
+    for fn in _signature_chain(target):
         for name, p in inspect.signature(fn).parameters.items():
             if p.default is not inspect.Parameter.empty and name not in out:
                 out[name] = p.default
     return out
+
+
+def _signature_names(target) -> set:
+    """Every named parameter of ``target`` and of what its ``**kwargs`` reach (:func:`_signature_chain`)."""
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return {n for fn in _signature_chain(target) for n, p in inspect.signature(fn).parameters.items() if p.kind in kinds}
 
 
 def _plain(v):
@@ -120,7 +131,9 @@ def test_the_home_option_sets_the_constructor_defaults(target, option):
     nodes = [n for _, n in _nodes(cfg[option.split("=")[0]]) if n["_target_"] == target]
     assert nodes, f"{option} does not build {target}"
     defaults = _signature_defaults(_target(target))
+    names = _signature_names(_target(target))
     for node in nodes:
+        assert set(node) - {"_target_"} <= names, f"{option}: {sorted(set(node) - {'_target_'} - names)} are no parameters of {target}"
         for key, value in node.items():
             if key == "_target_" or key not in defaults or isinstance(value, dict) and "_target_" in value:
                 continue

@@ -37,13 +37,6 @@ def gen():
 
 
 @pytest.fixture(scope="module")
-def backbone():
-    from gen2sm.backbones.zero123 import Zero123Backbone
-
-    return Zero123Backbone.random()
-
-
-@pytest.fixture(scope="module")
 def view():
     from gen2sm.images import load_view
 
@@ -409,29 +402,15 @@ def test_incomplete_folder_error(tmp_path):
 
 
 # -- configs ---------------------------------------------------------------------------------------
-def _defaults(fn) -> dict:
-    import inspect
-
-    out = {}
-    for f in (fn, SV3DGenerator.__init__):
-        for name, p in inspect.signature(f).parameters.items():
-            if p.default is not inspect.Parameter.empty:
-                out.setdefault(name, p.default)
-    return out
-
-
 @pytest.mark.parametrize("name,target", [("sv3d", SV3DGenerator.from_pretrained), ("sv3d_tiny_random", SV3DGenerator.random)])
-def test_configs_equal_the_signature_defaults(name, target):
+def test_configs_name_their_loader_and_folder(name, target):
+    # that every other value is a parameter and equals its signature default: tests/core/test_config_defaults.py
     node = OmegaConf.load(CONFIGS / f"{name}.yaml")
     root = OmegaConf.create({"seed": 0, "weights_dir": "weights", "generator": node})
     cfg = OmegaConf.to_container(root, resolve=True)["generator"]
     assert cfg.pop("_target_") == f"gen2sm.generators.sv3d.SV3DGenerator.{target.__name__}"
     if name == "sv3d":
         assert cfg.pop("path") == "weights/sv3d_p"
-    defaults = _defaults(target)
-    for key, value in cfg.items():
-        assert key in defaults, f"{name}.yaml: {key} is not a parameter"
-        assert value == defaults[key], f"{name}.yaml: {key} = {value!r}, the signature says {defaults[key]!r}"
 
 
 def test_the_real_p1_unet_config_is_accepted():

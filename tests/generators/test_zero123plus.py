@@ -4,7 +4,6 @@ Everything runs on tiny random components (:meth:`Zero123PlusGenerator.random`);
 """
 
 import copy
-import inspect
 import json
 import math
 from pathlib import Path
@@ -41,13 +40,6 @@ CONFIGS = Path(__file__).resolve().parents[2] / "gen2sm" / "configs" / "generato
 @pytest.fixture(scope="module")
 def gen():
     return Zero123PlusGenerator.random(steps=2)
-
-
-@pytest.fixture(scope="module")
-def backbone():
-    from gen2sm.backbones.zero123 import Zero123Backbone
-
-    return Zero123Backbone.random()
 
 
 @pytest.fixture(scope="module")
@@ -349,27 +341,16 @@ def test_incomplete_or_wrong_folders_are_refused(tmp_path):
         Zero123PlusGenerator.from_pretrained(full, version="v1.2", device="cpu")
 
 
-def _defaults(fn) -> dict:
-    out = {}
-    for f in (fn, Zero123PlusGenerator.__init__):
-        for name, p in inspect.signature(f).parameters.items():
-            if p.default is not inspect.Parameter.empty:
-                out.setdefault(name, p.default)
-    return out
-
-
 @pytest.mark.parametrize("name,fn", [("zero123plus", Zero123PlusGenerator.from_pretrained),
                                      ("zero123plus_tiny_random", Zero123PlusGenerator.random)])
-def test_config_values_are_the_signature_defaults(name, fn):
+def test_configs_name_their_loader_and_folder(name, fn):
+    # that every other value is a parameter and equals its signature default: tests/core/test_config_defaults.py
     node = OmegaConf.load(CONFIGS / f"{name}.yaml")
     cfg = OmegaConf.to_container(OmegaConf.merge({"seed": 0, "weights_dir": "W", "g": node}), resolve=True)["g"]
     assert cfg.pop("_target_") == f"gen2sm.generators.zero123plus.Zero123PlusGenerator.{fn.__name__}"
     if name == "zero123plus":
         assert cfg.pop("path") == "W/zero123plus-v1.2"
-    defaults = _defaults(fn)
-    assert cfg and all(k in defaults for k in cfg), sorted(set(cfg) - set(defaults))
-    for key, value in cfg.items():
-        assert value == defaults[key], f"{name}.yaml: {key} = {value!r}, signature default {defaults[key]!r}"
+    assert cfg  # the settings themselves
 
 
 def test_the_tiny_config_instantiates():
