@@ -216,6 +216,16 @@ def test_exact_zero123plus_views_from_files_recover_held_out_poses(oracle, tmp_p
         errors.append(float(geometry.rotation_error(pose.rotation, pair.gt_rotation())))
         assert pose.licenses["generator"].startswith("unknown") and pose.to_dict()["licenses"] == pose.licenses
     assert max(errors) < 3.0, errors
+    # the trivial baselines on the same pairs: "no change" errs by the viewpoint change itself (27-158 degrees), and a
+    # random azimuth at the true elevation falls within 3 degrees one time in 60
+    from gen2sm.eval.metrics import random_azimuth_errors
+    from gen2sm.eval.synthetic import viewpoint_change
+
+    no_change = [viewpoint_change(p) for p in pairs]
+    chance = [float((random_azimuth_errors(p.reference[0], p.query[0], p.gt_rotation(), 720, upright="image") < 3.0).double().mean())
+              for p in pairs]
+    print({"errors": errors, "no_change": no_change, "random_azimuth_within_3": chance})
+    assert min(no_change) > 20.0 and max(chance) < 0.05
 
 
 def test_an_exported_state_read_back_gives_the_same_estimate(oracle, tmp_path):
