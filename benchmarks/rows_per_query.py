@@ -7,7 +7,7 @@ search, of the refinement, in all, and the rotation error of that one query (not
 figure: one pair). ``--sgd-iterations N`` sets the steps of every search's SGD stage (4 by default,
 ``search/stage/sgd.yaml``) where it has one. Example::
 
-    python benchmarks/rows_per_query.py --presets paper light --searches grid_sgd grid_cma_sgd grid_trust
+    python benchmarks/rows_per_query.py --presets paper light fast --searches default grid_sgd grid_trust
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def rows(preset: str, score: str, search: str | None, sgd_iterations: int | None
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", nargs="+", default=["paper", "light"])
+    ap.add_argument("--presets", nargs="+", default=["paper", "light", "fast"])
     ap.add_argument("--scores", nargs="+", default=["two_side", "one_side"])
     ap.add_argument("--searches", nargs="+", default=["grid_sgd", "grid_cma_sgd", "grid_trust"],
                     help="search configs ('default': the preset's and score's own)")

@@ -2,7 +2,7 @@
 
 ::
 
-    gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json]
+    gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json] [--devices N --accelerator cpu|gpu|auto]
     gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json] [--export-views DIR]
     gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
     gen2sm train CONFIG [KEY=VALUE ...]
@@ -19,12 +19,20 @@ views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides o
 configuration (``--config`` names a preset or a YAML file), exactly as for
 ``Gen2SM.from_config(NAME, overrides=[...])``, e.g. ``backbone=oracle backbone.mesh=duck n_views=16``.
 Errors in the input exit with status 2 and a one-line message. Progress bars go to stderr.
+
+``estimate --devices N`` (N > 1) launches Lightning Fabric (DDP, the same launch as ``eval``; CPU
+processes talk over gloo) and shards the query's candidate evaluations over the N processes
+(:mod:`gen2sm.distributed`, :meth:`gen2sm.Gen2SM.shard`): every rank builds the estimator and
+prepares the reference alike (pass a ``prepare`` folder to generate once), only rank 0 prints, in
+the same format as one process, with the rows of all ranks together. ``--devices 1`` (the default)
+neither imports nor launches Fabric and ignores ``--accelerator`` (the backbone's ``device`` applies).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -83,6 +91,12 @@ def _estimate_parser(sub: Any) -> None:
     est.add_argument("--query-mask", default=None, metavar="PATH", help="query object mask")
     _add_json(est)
     est.add_argument("--trace", action="store_true", help="with --json: include every evaluated candidate")
+    est.add_argument("--devices", default="1", metavar="N",
+                     help="processes/devices to shard the query's candidate evaluations over (Lightning Fabric, DDP; "
+                     "'auto': all of the accelerator's); default 1: one process, no Fabric")
+    est.add_argument("--accelerator", default="cpu", choices=("cpu", "gpu", "auto"),
+                     help="with --devices > 1: Lightning Fabric accelerator (default cpu: processes over gloo; gpu: one GPU per "
+                     "process, the backbone on it with backbone.device=auto or cuda)")
     _add_common(est)
 
 
@@ -489,6 +503,8 @@ def _run(argv: Sequence[str] | None) -> int:
         return _elevation(args)
     if args.command == "eval":
         return _eval(args)
+    if args.command == "estimate":
+        return _estimate(args)
     est = _estimator(args)
     if args.command == "prepare":
         state = _reference(est, args)
@@ -507,11 +523,45 @@ def _run(argv: Sequence[str] | None) -> int:
         if exported is not None:
             print(f"wrote the intermediate views for generator=files to {exported}")
         return 0
+    raise AssertionError(f"unhandled command {args.command!r}")  # pragma: no cover (argparse knows every command)
+
+
+def _estimate_devices(value: str) -> int | str:
+    """``--devices`` of ``estimate``: a positive integer, or ``"auto"``.
+
+    Raises:
+        ValueError: anything else.
+    """
+    text = str(value).strip()
+    if text == "auto":
+        return text
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"--devices must be a positive integer or 'auto', got {value!r}")
+    return int(text)
+
+
+def _estimate(args: argparse.Namespace) -> int:
+    """``gen2sm estimate``: on one process, or sharded over the processes of a Lightning Fabric launch (module docstring)."""
     from gen2sm.images import load_view
 
+    devices = _estimate_devices(args.devices)
+    fabric = None
+    if devices != 1:
+        from gen2sm.eval.runner import _launch
+
+        fabric = _launch(args.accelerator, devices, 1, "ddp")  # every rank runs this command from the start
+    est = _estimator(args)
+    if fabric is not None:
+        est.shard(fabric)
+        if fabric.global_rank > 0:
+            est.progress = False  # one set of progress bars
     state = _reference(est, args)
     query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
     pose = est.estimate(state, query)
+    if fabric is not None:
+        fabric.barrier()
+        if fabric.global_rank > 0:
+            return 0  # only rank 0 prints
     if args.json:
         out = {"reference": state.reference.name, "query": query.name, **pose.to_dict(trace=args.trace)}
         print(json.dumps(out, indent=1))
@@ -522,7 +572,8 @@ def _run(argv: Sequence[str] | None) -> int:
         print(f"reference elevation {pose.reference_elevation:.2f}°")
         print("rotation, reference camera -> query camera (OpenCV):")
         print(rot)
-        print(f"score {pose.score:.6g}, {pose.rows} denoiser rows, {len(pose.trace)} candidates, {pose.seconds:.1f} s")
+        score = "score not computed (score_at_pose=false)" if math.isnan(pose.score) else f"score {pose.score:.6g}"
+        print(f"{score}, {pose.rows} denoiser rows, {len(pose.trace)} candidates, {pose.seconds:.1f} s")
     return 0
 
 

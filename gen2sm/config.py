@@ -12,7 +12,7 @@ only an editable one) carries them. Layout (:func:`available` lists a group's op
     search/stage/*.yaml  stages that several searches include (sgd.yaml)
     elevation/*.yaml     given (default), one2345
     roll/*.yaml          none (default), grid
-    preset/*.yaml        paper, light, demo       (``Gen2SM.from_config(NAME)``)
+    preset/*.yaml        paper, light, fast, demo (``Gen2SM.from_config(NAME)``)
 
 **One default per setting.** ``compose(None)`` is the primary config with no preset: the groups'
 default options and ``gen2sm.yaml``'s knobs, which equal the constructors' defaults (a class built

@@ -17,12 +17,24 @@ error and a query without one makes the grid scan a fixed set of elevations
 (:class:`gen2sm.search.GridSearch`); with ``one2345`` both are estimated by the One-2-3-45
 procedure, the query's as the centre of the official coarse elevation round. (The paper
 initialises the query from One-2-3-45 too; the official code takes it from an E2VG estimate.)
+
+**Several processes** (:meth:`Gen2SM.shard`, ``gen2sm estimate --devices N``): every rank runs the same
+:meth:`Gen2SM.estimate` and the objectives it builds are wrapped in a
+:class:`gen2sm.distributed.ShardedObjective`, so each search call's candidates (or, for fewer
+candidates than ranks, its terms) are split over the ranks: the search, the roll search and the
+final scoring at the returned pose. Not sharded, done on every rank alike: the reference's
+preparation (each rank generates the same intermediate views, seeded; :meth:`Gen2SM.estimate`
+checks that all ranks hold byte-identical reference tensors and refuses otherwise — pass a folder
+from ``gen2sm prepare`` to generate once), an unknown elevation's estimate, the query's encoding,
+and the search's own bookkeeping (every rank receives the same losses, hence takes the same steps).
+Without :meth:`Gen2SM.shard` nothing is wrapped.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
 import os
 import time
 from collections.abc import Iterable, Sequence
@@ -57,12 +69,13 @@ class PoseEstimate:
             warps undone (:func:`gen2sm.geometry.relative_rotation`).
         score: the score's loss **at the returned pose**, over all its terms (e.g. every
             intermediate view) with the search stage's fixed noise, so that scores compare across
-            queries and candidates (lower is better).
+            queries and candidates (lower is better); ``nan`` when the estimator does not score it
+            (``Gen2SM(score_at_pose=False)``: the light and fast presets, which save those rows).
         search_loss: the loss the final strategy recorded for it (for ``sgd``: the pre-step loss of
             its last step, on that step's terms and with the refinement's noise).
         reference_elevation: the reference elevation used, degrees.
         trace: every candidate evaluated, in order.
-        rows: denoiser rows spent on this query (the search's and the final scoring's).
+        rows: denoiser rows spent on this query (the search's and the final scoring's, if any).
         seconds: wall-clock time of the estimate.
         d_radius: refined radius delta (a nuisance parameter).
         initial_elevation: the query elevation the search started from (given or estimated), or
@@ -97,7 +110,7 @@ class PoseEstimate:
             "elevation": self.elevation,
             "azimuth": self.azimuth,
             "rotation": self.rotation.tolist(),
-            "score": self.score,
+            "score": None if math.isnan(self.score) else self.score,  # not scored: null (valid JSON)
             "search_loss": self.search_loss,
             "reference_elevation": self.reference_elevation,
             "rows": self.rows,
@@ -131,6 +144,9 @@ class Gen2SM:
             are upright, exact for renders) or ``"looked_at"`` (the official reading, the paper
             preset's: the looked-at camera has no roll).
         roll: search the query's in-plane roll too (:class:`gen2sm.search.RollSearch`), or ``None``.
+        score_at_pose: score the returned pose on every term (:attr:`PoseEstimate.score`): one
+            candidate's full rows (``2 N M`` for the two-side score: 256 of the paper preset's ~9000
+            per query, but 128 of the fast preset's ~450). ``False``: ``score`` is ``nan``.
     """
 
     def __init__(
@@ -144,6 +160,7 @@ class Gen2SM:
         elevation: ElevationEstimator | None = None,
         upright: str = "image",
         roll: RollSearch | None = None,
+        score_at_pose: bool = True,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
             raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
@@ -166,6 +183,8 @@ class Gen2SM:
             raise ValueError(f"roll must be a RollSearch or None, got {type(roll).__name__}")
         self.progress, self.config, self.elevation = bool(progress), config, elevation
         self.upright, self.roll = upright, roll
+        self.score_at_pose = bool(score_at_pose)
+        self.communicator: Any = None  # set by shard(): the ranks the search's candidates are split over
 
     @classmethod
     def from_config(
@@ -198,7 +217,43 @@ class Gen2SM:
         default = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items()}  # a config may omit a knob
         lo, hi = cfg.get("bounds", {}).get("elevation", default["bounds"].elevation)
         return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", default["progress"])), cfg,
-                   elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll)
+                   elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll,
+                   score_at_pose=bool(cfg.get("score_at_pose", default["score_at_pose"])))
+
+    def shard(self, communicator: Any) -> Gen2SM:
+        """Split the candidate evaluations of every :meth:`estimate` over the ranks of ``communicator``.
+
+        Every rank must run the same estimates (same reference, same queries, in the same order):
+        the objectives are wrapped in :class:`gen2sm.distributed.ShardedObjective` and all ranks
+        return the same :class:`PoseEstimate` (module docstring for what is not sharded). Call it on
+        every rank at the same point (with NCCL it creates a gloo group, a collective call).
+
+        Args:
+            communicator: a launched Lightning Fabric or a :class:`gen2sm.distributed.Communicator`;
+                ``None`` turns sharding off. A world of one process wraps nothing.
+
+        Returns:
+            ``self``.
+
+        Raises:
+            ValueError: not a communicator, or one with a world size below 1 or a rank out of range.
+        """
+        if communicator is None:
+            self.communicator = None
+            return self
+        from gen2sm.distributed import as_communicator
+
+        comm = as_communicator(communicator)
+        self.communicator = comm if comm.world_size > 1 else None
+        return self
+
+    def _sharded(self, objective: Any) -> Any:
+        """``objective``, wrapped in a :class:`gen2sm.distributed.ShardedObjective` when sharding (:meth:`shard`)."""
+        if self.communicator is None:
+            return objective
+        from gen2sm.distributed import ShardedObjective
+
+        return ShardedObjective(objective, self.communicator)
 
     def licenses(self) -> dict[str, str]:
         """The licences of the models this estimator uses: ``{"backbone": ...}``, plus ``"generator"``
@@ -283,25 +338,31 @@ class Gen2SM:
             The :class:`PoseEstimate`.
         """
         state = self._state(reference)
+        if self.communicator is not None:  # every rank must score against the same intermediate views
+            from gen2sm.distributed import check_same_on_all_ranks
+
+            check_same_on_all_ranks(state.tensors, self.communicator, "reference state", extra=state.elevation)
         query = query if isinstance(query, View) else load_view(query)
         start = time.perf_counter()
         found = self._elevation_of(query, "query")
         initial = None if found is None else float(found.elevation)
         if self.roll is None:
-            objective = self.score.objective(self.backbone, state, query)
+            objective = self._sharded(self.score.objective(self.backbone, state, query))
             result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
             deroll = 0.0
         else:
-            result = self.roll.run(lambda rho: self.score.objective(self.backbone, state, query.rolled(rho)), self.search,
-                                   Candidate(initial, 0.0), self.bounds, progress=self.progress)
+            result = self.roll.run(lambda rho: self._sharded(self.score.objective(self.backbone, state, query.rolled(rho))),
+                                   self.search, Candidate(initial, 0.0), self.bounds, progress=self.progress)
             deroll = result.roll
             query = query.rolled(deroll)
-            objective = self.score.objective(self.backbone, state, query)
+            objective = self._sharded(self.score.objective(self.backbone, state, query))
         rows0 = objective.rows
-        with torch.no_grad():  # the score at the returned pose, on every term, with the search stage's noise
-            final = objective(torch.tensor([result.elevation], dtype=torch.float64), torch.tensor([result.azimuth], dtype=torch.float64),
-                              torch.tensor([result.d_radius], dtype=torch.float64))
-        score_at_pose = float(torch.as_tensor(final).reshape(-1)[0])
+        score_at_pose = math.nan
+        if self.score_at_pose:
+            with torch.no_grad():  # the score at the returned pose, on every term, with the search stage's noise
+                final = objective(torch.tensor([result.elevation], dtype=torch.float64),
+                                  torch.tensor([result.azimuth], dtype=torch.float64), torch.tensor([result.d_radius], dtype=torch.float64))
+            score_at_pose = float(torch.as_tensor(final).reshape(-1)[0])
         rotation = geometry.relative_rotation(
             state.elevation, result.elevation, result.azimuth, state.reference.rect, query.rect, upright=self.upright,
             query_roll=query.roll, reference_roll=state.reference.roll,

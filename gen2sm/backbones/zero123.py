@@ -32,6 +32,13 @@ folder — ``unet/`` (UNet2DConditionModel), ``vae/`` (AutoencoderKL), ``image_e
 bennyguo/*, ashawkey/*), safetensors or ``.bin`` (read with ``weights_only=True``). A
 ``model_index.json`` is ignored: the community pipeline classes it names are not importable.
 
+**Speed** (:class:`Zero123Backbone`'s ``single_token_attention``, ``share_prefix``, ``channels_last``,
+``compile``): exact savings in the UNet forward — every cross-attention over the one context token
+is a bias, and the camera-independent prefix of rows that share ``(x_t, t, c_concat)`` is computed
+once (:mod:`gen2sm.backbones.unet_savings`) — and the GPU options; with the defaults on a CPU the
+UNet call is diffusers' own, bit for bit. Rows per call for a memory budget:
+:func:`gen2sm.backbones.memory.rows_for_budget`.
+
 gen2sm's own **pixel-space** models are a class of their own, :class:`gen2sm.backbones.pixel.PixelBackbone`;
 both run their UNet through the shared guidance and DDIM loop of :mod:`gen2sm.backbones.sampling`.
 Folder layouts, constants and component checks live in :mod:`gen2sm.backbones.zero123_io`.
@@ -58,7 +65,8 @@ import torch.nn.functional as F
 
 from gen2sm.backbones.base import Capabilities, Condition, resolve_device, resolve_dtype
 from gen2sm.backbones.camera import FLAVORS, Flavor, camera_embedding
-from gen2sm.backbones.sampling import UNetBackbone, randn
+from gen2sm.backbones.sampling import UNetBackbone, guided_output, randn
+from gen2sm.backbones.unet_savings import check_supported, dedupe_rows, unet_forward
 from gen2sm.backbones.zero123_io import (
     CLIP_MEAN,
     CLIP_STD,
@@ -70,7 +78,7 @@ from gen2sm.backbones.zero123_io import (
     load_zero123_components,
     vae_factor,
 )
-from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod
+from gen2sm.diffusion import ddim_scheduler, scaled_linear_alphas_cumprod, to_epsilon
 
 __all__ = [
     "Zero123Backbone",
@@ -82,7 +90,39 @@ __all__ = [
     "CLIP_STD",
     "FLAVORS",
     "PROJECTION_LAYOUTS",
+    "COMPILE_KEYS",
+    "COMPILE_MODES",
 ]
+
+#: the keys a backbone's ``compile`` dict may set: ``torch.compile``'s keyword arguments, and gen2sm's
+#: ``grad`` (compile the calls that need gradients too; default ``False``: they run eager, see
+#: :class:`Zero123Backbone`)
+COMPILE_KEYS = ("mode", "fullgraph", "dynamic", "backend", "options", "grad")
+#: the ``torch.compile`` modes (``"reduce-overhead"`` adds CUDA graphs: see :class:`Zero123Backbone`)
+COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+
+
+def _plain_unet(unet: Any, sample: torch.Tensor, t: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    """The diffusers UNet call, as a function (what ``compile`` compiles on the path without savings)."""
+    return unet(sample, t, encoder_hidden_states=context).sample
+
+
+def _compile_options(compile: bool | Mapping[str, Any]) -> dict[str, Any] | None:
+    """``compile`` → the ``torch.compile`` keyword arguments, or ``None`` (off)."""
+    if compile is False or compile is None:
+        return None
+    if compile is True:
+        return {}
+    if not isinstance(compile, Mapping):
+        raise ValueError(f"compile must be a bool or a dict of torch.compile options {COMPILE_KEYS}, got {compile!r}")
+    bad = sorted(set(compile) - set(COMPILE_KEYS))
+    if bad:
+        raise ValueError(f"compile options {bad} are not torch.compile options gen2sm passes on; use some of {COMPILE_KEYS}")
+    if compile.get("mode") not in COMPILE_MODES:
+        raise ValueError(f"compile mode must be one of {COMPILE_MODES}, got {compile.get('mode')!r}")
+    if not isinstance(compile.get("grad", False), bool):
+        raise ValueError(f"compile grad must be True or False, got {compile['grad']!r}")
+    return dict(compile)
 
 
 def clip_preprocess(x: torch.Tensor, size: int = 224) -> torch.Tensor:
@@ -113,6 +153,34 @@ class Zero123Backbone(UNetBackbone):
         max_rows: rows per UNet call inside :meth:`predict_noise` (``None``: all at once).
         gradient_checkpointing: checkpoint the UNet blocks when gradients are needed (refinement).
         info: provenance recorded in :meth:`identity` (folder, EMA or not, ...).
+        single_token_attention: compute every cross-attention as the bias it is over Zero123's one
+            context token (:mod:`gen2sm.backbones.unet_savings`, (a)): ``True``, ``False`` or
+            ``"auto"`` (the default: on when the model is on CUDA, off on a CPU, where it does not pay).
+        share_prefix: compute the camera-independent prefix of the UNet once per unique
+            ``(x_t, t, c_concat)`` of a call (:mod:`gen2sm.backbones.unet_savings`, (b); exact
+            deduplication, or the ``groups`` of :meth:`predict_noise`). Default off.
+        channels_last: the UNet's weights and inputs in ``torch.channels_last`` memory format (a GPU
+            speed-up for convolutions; default off).
+        compile: ``torch.compile`` the UNet call: ``True`` (torch's defaults) or a dict of
+            :data:`COMPILE_KEYS` (e.g. ``{"mode": "max-autotune"}``). ``mode="reduce-overhead"``
+            also records CUDA graphs: they apply because the score sends fixed chunk shapes
+            (``chunk_rows`` / ``grad_chunk_rows`` rows, one graph per distinct shape; a last, smaller
+            chunk records one more). Compilation happens at the first call of each shape (minutes
+            for the real UNet). Calls that need gradients (refinement) run eager unless the dict
+            says ``"grad": True``: with torch 2.13's inductor on a CPU the compiled UNet's gradient
+            with respect to the context is wrong by 6–11 % (its forward agrees to 1e-6; the eager
+            and aot_eager backends are exact; ``tests/backbones/test_unet_savings.py``), so
+            compiled gradients must be checked on the GPU first (``benchmarks/gpu_timing.py``
+            records that check). Default off.
+
+    With the defaults on a CPU the UNet is called exactly as diffusers' ``unet(...)`` (bit-identical
+    results); any saving routes through :func:`gen2sm.backbones.unet_savings.unet_forward`, equal
+    within float rounding (``1e-5`` relative in the tests). Attention runs through diffusers'
+    default processor ``AttnProcessor2_0``, i.e. ``torch.nn.functional.scaled_dot_product_attention``
+    (flash / memory-efficient kernels on CUDA). In bfloat16 the UNet runs in bf16 and
+    :meth:`predict_noise` returns float32 (:func:`gen2sm.diffusion.to_epsilon`); the scores' residual
+    and its square are float32 (``pred.float() - eps.float()`` and
+    :func:`gen2sm.scores.denoising.mse_row_loss`).
     """
 
     #: the latent is a VAE latent, not the image
@@ -130,6 +198,10 @@ class Zero123Backbone(UNetBackbone):
         max_rows: int | None = None,
         gradient_checkpointing: bool = False,
         info: Mapping[str, Any] | None = None,
+        single_token_attention: bool | str = "auto",
+        share_prefix: bool = False,
+        channels_last: bool = False,
+        compile: bool | Mapping[str, Any] = False,
     ) -> None:
         super().__init__()
         if flavor not in FLAVORS:
@@ -153,6 +225,99 @@ class Zero123Backbone(UNetBackbone):
             prediction_type=self.prediction_type,
             license=str(self.info.get("license", LICENSES[flavor])),
         )
+        self.configure(single_token_attention=single_token_attention, share_prefix=share_prefix,
+                       channels_last=channels_last, compile=compile)
+
+    # -- UNet savings and the GPU path ---------------------------------------------------------------
+    def configure(
+        self,
+        *,
+        single_token_attention: bool | str | None = None,
+        share_prefix: bool | None = None,
+        channels_last: bool | None = None,
+        compile: bool | Mapping[str, Any] | None = None,
+    ) -> Zero123Backbone:
+        """Set the UNet options of the constructor (``None``: keep the current value); returns ``self``.
+
+        Raises:
+            ValueError: a value of the wrong kind, or a saving the UNet's layout does not allow
+                (:func:`gen2sm.backbones.unet_savings.check_supported`).
+        """
+        cur = getattr(self, "_unet_options", {"single_token_attention": "auto", "share_prefix": False,
+                                               "channels_last": False, "compile": False})
+        opts = dict(cur)
+        for k, v in (("single_token_attention", single_token_attention), ("share_prefix", share_prefix),
+                     ("channels_last", channels_last), ("compile", compile)):
+            if v is not None:
+                opts[k] = v
+        single = opts["single_token_attention"]
+        if single not in (True, False, "auto"):
+            raise ValueError(f"single_token_attention must be True, False or 'auto', got {single!r}")
+        for k in ("share_prefix", "channels_last"):
+            if not isinstance(opts[k], bool):
+                raise ValueError(f"{k} must be True or False, got {opts[k]!r}")
+        compile_opts = _compile_options(opts["compile"])
+        if single is True or opts["share_prefix"]:
+            check_supported(self.unet, single_token=single is True, share_prefix=opts["share_prefix"])
+        try:
+            check_supported(self.unet, single_token=True)
+            auto_ok = True
+        except ValueError:
+            auto_ok = False
+        if opts["channels_last"] != cur["channels_last"]:
+            self.unet.to(memory_format=torch.channels_last if opts["channels_last"] else torch.contiguous_format)
+        self._unet_options = opts
+        self._single_auto_ok = auto_ok
+        self._compile_opts = compile_opts
+        self._compiled: dict[str, Any] = {}
+        return self
+
+    @property
+    def unet_options(self) -> dict[str, Any]:
+        """The UNet options as given (``single_token_attention`` may be ``"auto"``); see :meth:`savings`."""
+        return dict(self._unet_options)
+
+    def savings(self) -> dict[str, bool]:
+        """The savings in effect now: ``single_token_attention`` (``"auto"`` resolved for the current
+        device), ``share_prefix``, ``channels_last``, ``compile``."""
+        single = self._unet_options["single_token_attention"]
+        if single == "auto":
+            single = self._single_auto_ok and self.device.type == "cuda"
+        return {"single_token_attention": bool(single), "share_prefix": self._unet_options["share_prefix"],
+                "channels_last": self._unet_options["channels_last"], "compile": self._compile_opts is not None}
+
+    def _unet_fn(self, kind: str, grad: bool = False) -> Any:
+        """The UNet function of a path (``"plain"`` or ``"savings"``), compiled on first use when asked
+        (a call that needs gradients runs eager unless ``compile`` says ``"grad": True``)."""
+        fn = _plain_unet if kind == "plain" else unet_forward
+        opts = self._compile_opts
+        if opts is None or (grad and not opts.get("grad", False)):
+            return fn
+        if kind not in self._compiled:
+            self._compiled[kind] = torch.compile(fn, **{k: v for k, v in opts.items() if k != "grad"})
+        return self._compiled[kind]
+
+    def _unet_call(self, sample: torch.Tensor, t: torch.Tensor, context: torch.Tensor, groups: torch.Tensor | None,
+                   unconditional: torch.Tensor | None, on: Mapping[str, bool]) -> torch.Tensor:
+        """The UNet output ``(B, 4, h, w)`` with the savings ``on`` (:meth:`savings`)."""
+        if on["channels_last"]:
+            sample = sample.contiguous(memory_format=torch.channels_last)
+        grad = torch.is_grad_enabled() and (context.requires_grad or sample.requires_grad)
+        if on["single_token_attention"] or on["share_prefix"]:
+            share = None
+            if on["share_prefix"]:
+                if groups is not None:
+                    groups = groups.to(sample.device)
+                    if unconditional is not None:  # the guidance branches never share (c_concat differs)
+                        groups = groups * 2 + unconditional.to(device=sample.device, dtype=torch.int64)
+                share = dedupe_rows(sample, t, groups)
+            out = self._unet_fn("savings", grad)(self.unet, sample, t, context, single_token=on["single_token_attention"],
+                                                 share=share, check=False)
+        else:
+            out = self._unet_fn("plain", grad)(self.unet, sample, t, context)
+        if self._compile_opts is not None and self._compile_opts.get("mode") == "reduce-overhead":
+            out = out.clone()  # a CUDA graph's output is overwritten by its next replay (predict_noise keeps several chunks)
+        return out.contiguous() if on["channels_last"] else out
 
     # -- construction ------------------------------------------------------------------------------
     @classmethod
@@ -195,7 +360,8 @@ class Zero123Backbone(UNetBackbone):
                 ``"bf16"`` work too).
             device: device of every component; ``"auto"`` (the default) picks CUDA when available.
             variant: weight-file variant, e.g. ``"fp16"`` or ``"fp16_ema"``.
-            **kwargs: ``max_rows``, ``gradient_checkpointing``.
+            **kwargs: ``max_rows``, ``gradient_checkpointing`` and the UNet options
+                (``single_token_attention``, ``share_prefix``, ``channels_last``, ``compile``).
 
         Raises:
             ValueError: missing folder or component, a scheduler that disagrees with the Zero123
@@ -265,7 +431,46 @@ class Zero123Backbone(UNetBackbone):
             keep = (~unconditional).to(self.dtype)
             concat = concat * keep.view(-1, 1, 1, 1)
             context = context * keep.view(-1, 1, 1)
-        return self.unet(torch.cat([x_t, concat], dim=1), t.to(self.device), encoder_hidden_states=context).sample
+        on = self.savings()
+        if not any(on.values()):  # the defaults on a CPU: diffusers' own call, bit for bit
+            return self.unet(torch.cat([x_t, concat], dim=1), t.to(self.device), encoder_hidden_states=context).sample
+        return self._unet_call(torch.cat([x_t, concat], dim=1), t.to(self.device), context, inputs.get("groups"), unconditional, on)
+
+    def predict_noise(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        cond: Condition,
+        d_elevation: torch.Tensor,
+        d_azimuth: torch.Tensor,
+        d_radius: torch.Tensor,
+        cond_elevation: torch.Tensor | None = None,
+        guidance: float = 1.0,
+        *,
+        groups: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Predicted noise ``(B, 4, h, w)`` float32; differentiable in the deltas (:meth:`UNetBackbone.predict_noise`).
+
+        Args:
+            groups: optional ``(B,)`` int64: rows with the same value have the same ``x_t``, ``t``
+                and condition ``concat`` (e.g. one target, condition and noise sample scored at
+                several candidate viewpoints). With ``share_prefix`` they share the UNet's
+                camera-independent prefix without searching for duplicates (verified: a wrong
+                index raises ``ValueError``); ignored otherwise. ``None``: found by exact comparison.
+        """
+        if groups is None:
+            return super().predict_noise(x_t, t, cond, d_elevation, d_azimuth, d_radius, cond_elevation, guidance)
+        n = x_t.shape[0]
+        if tuple(groups.shape) != (n,) or groups.dtype not in (torch.int64, torch.int32):
+            raise ValueError(f"groups must be an int64 tensor of shape ({n},), got {groups.dtype} {tuple(groups.shape)}")
+        rows = self._rows(cond, n, d_elevation, d_azimuth, d_radius, cond_elevation)
+        step = self.max_rows or n
+        out = []
+        for i in range(0, n, step):
+            sl = slice(i, i + step)
+            raw = guided_output(self._output, x_t[sl], t[sl], {**rows(sl), "groups": groups[sl].to(torch.int64)}, guidance)
+            out.append(to_epsilon(raw, x_t[sl], t[sl], self.alphas_cumprod, self.prediction_type))
+        return torch.cat(out, 0)
 
     def _rows(self, cond: Condition, n: int, d_elevation: torch.Tensor, d_azimuth: torch.Tensor, d_radius: torch.Tensor,
               cond_elevation: torch.Tensor | None):

@@ -21,9 +21,11 @@ timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores
 weighting: eps         # denoiser scores' row weighting: eps (paper, official) or x0 (eps-MSE x (1 - abar) / abar)
 chunk_rows: 256        # denoiser rows per model call
 grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps their activations)
+max_memory_gb: null    # a GPU memory budget (GB, weights included): rows per call chosen to fit it, the two above as limits
 seed: 0                # every random draw (noise, generation, posterior samples)
 progress: true         # progress bars on long work
 weights_dir: ${oc.env:GEN2SM_WEIGHTS,weights}   # where backbone configs look for weight folders
+score_at_pose: true    # score the returned pose on every term (PoseEstimate.score); light and fast save those rows
 upright: image         # the estimated camera's roll: image (the original image is upright) or looked_at (official; preset=paper)
 bounds:
   elevation: [-90.0, 90.0]

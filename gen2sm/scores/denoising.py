@@ -247,6 +247,10 @@ class DenoisingScore(BackboneScore):
         reference_input: ``"generation"`` (the official 220-px thumbnail) or ``"score"``
             (the same framing as the query) for the reference image fed to the model.
         seed: seed of every random draw (noise, posterior samples, generation).
+        max_memory_gb: a memory budget in GB (weights included) from which the rows per model call
+            are chosen for the backbone as it runs (:func:`gen2sm.backbones.memory.rows_for_budget`,
+            measured once per architecture and dtype): then ``chunk_rows`` and ``grad_chunk_rows``
+            are upper limits (``None``: they are used as given). E.g. 24 for a 24 GB card.
         weighting: ``"eps"`` (the paper's and the official code's: the ε-MSE of every row) or
             ``"x0"`` (each row's ε-MSE × σ²/α² = (1 − ᾱ_t)/ᾱ_t, the MSE of the implied clean target
             x̂₀): with x_t = α x₀ + σ ε an ε error δ is an x₀ error σ δ / α, so at a fixed t
@@ -264,8 +268,13 @@ class DenoisingScore(BackboneScore):
         reference_input: str = "generation",
         seed: int = 0,
         weighting: str = "eps",
+        max_memory_gb: float | None = None,
     ) -> None:
         super().__init__(reference_input=reference_input, seed=seed)
+        if max_memory_gb is not None and (isinstance(max_memory_gb, bool) or not isinstance(max_memory_gb, (int, float))
+                                          or not max_memory_gb > 0):
+            raise ValueError(f"max_memory_gb must be a positive number of GB or None, got {max_memory_gb!r}")
+        self.max_memory_gb = None if max_memory_gb is None else float(max_memory_gb)
         if weighting not in WEIGHTINGS:
             raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
         self.weighting = weighting
@@ -294,6 +303,20 @@ class DenoisingScore(BackboneScore):
         return mse_row_loss(residual)
 
     # -- helpers for subclasses --------------------------------------------------------------------
+    def chunk_sizes(self, backbone: NovelViewBackbone) -> tuple[int, int]:
+        """Rows per model call without and with gradients: ``chunk_rows`` and ``grad_chunk_rows``, each
+        capped by what fits :attr:`max_memory_gb` on ``backbone`` when a budget is set.
+
+        Raises:
+            ValueError: the budget does not fit one row (the message gives the minimum).
+        """
+        if self.max_memory_gb is None:
+            return self.chunk_rows, self.grad_chunk_rows
+        from gen2sm.backbones.memory import rows_for_budget
+
+        return (min(self.chunk_rows, rows_for_budget(backbone, self.max_memory_gb, grad=False)),
+                min(self.grad_chunk_rows, rows_for_budget(backbone, self.max_memory_gb, grad=True)))
+
     def sample_weights(self, backbone: NovelViewBackbone, timesteps: torch.Tensor) -> torch.Tensor | None:
         """Per-sample row weights of :attr:`weighting` at ``timesteps`` ``(M,)``: ``None`` for ``"eps"``.
 

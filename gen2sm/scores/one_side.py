@@ -66,7 +66,8 @@ class OneSideObjective(DenoiserObjective):
         purpose: str,
     ) -> None:
         noise, timesteps = score.samples(backbone, purpose)
-        super().__init__(backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=1, grad_chunk_rows=score.grad_chunk_rows,
+        chunk_rows, grad_chunk_rows = score.chunk_sizes(backbone)
+        super().__init__(backbone, noise, timesteps, chunk_rows, score.row_loss, n_terms=1, grad_chunk_rows=grad_chunk_rows,
                          sample_weight=score.sample_weights(backbone, timesteps))
         self.score, self.reference_cond, self.query_x0 = score, reference_cond, query_x0
         self.reference_elevation = float(reference_elevation)

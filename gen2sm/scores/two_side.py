@@ -162,13 +162,20 @@ class TwoSideObjective(DenoiserObjective):
         purpose: str,
     ) -> None:
         noise, timesteps = score.samples(backbone, purpose)
+        chunk_rows, grad_chunk_rows = score.chunk_sizes(backbone)
         super().__init__(
-            backbone, noise, timesteps, score.chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=score.grad_chunk_rows,
+            backbone, noise, timesteps, chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=grad_chunk_rows,
             sample_weight=score.sample_weights(backbone, timesteps),
         )
         self.score, self.views, self.query_cond, self.query_x0 = score, views, query_cond, query_x0
         self.directions = score.directions if purpose == "search" else score.directions_refine
         self._join_stages(purpose)
+
+    @property
+    def term_viewpoints(self) -> torch.Tensor:
+        """``(N, 2)`` float64: each term's intermediate viewpoint, absolute elevation and azimuth relative to
+        the reference in degrees (what :class:`gen2sm.search.HalvingGridSearch`'s ``view_order="nearest"`` reads)."""
+        return torch.stack([self.views.elevation.double().cpu(), self.views.azimuth.double().cpu()], 1)
 
     def _new_stage(self, purpose: str) -> TwoSideObjective:
         return TwoSideObjective(self.score, self.backbone, self.views, self.query_cond, self.query_x0, purpose)

@@ -45,7 +45,9 @@ class SearchObjective(Protocol):
 
     Optional: ``sgd_lr_scale`` (float, 1 when absent), the factor by which an SGD step's learning
     rate, stated for the official two-side loss, is scaled for this objective's loss
-    (:class:`gen2sm.search.SGDRefine`).
+    (:class:`gen2sm.search.SGDRefine`); ``term_viewpoints`` (``(n_terms, 2)`` float64, each term's
+    elevation and azimuth in degrees, e.g. the two-side score's intermediate viewpoints), which
+    :class:`gen2sm.search.HalvingGridSearch` reads to take the views nearest a candidate first.
     """
 
     n_terms: int
@@ -105,6 +107,11 @@ class _CallableObjective:
     @property
     def sgd_lr_scale(self) -> float:
         return float(getattr(self.fn, "sgd_lr_scale", 1.0))
+
+    @property
+    def term_viewpoints(self) -> Any:
+        """The callable's ``term_viewpoints`` (``(n_terms, 2)`` degrees) if it has them, else ``None``."""
+        return getattr(self.fn, "term_viewpoints", None)
 
     def __call__(self, elevation: Any, azimuth: Any, d_radius: Any = None, terms: Terms = None) -> torch.Tensor:
         return self.fn(elevation, azimuth, d_radius, terms=terms)

@@ -115,3 +115,24 @@ def test_view_sets_benchmark_runs(tmp_path, capsys):
     table = (tmp_path / "table.md").read_text()
     assert "| 1 | zero123plus_v1.2 | 6 | 1 |" in table and "random azimuth" in table and "no change" in table
     assert "rows/query" in capsys.readouterr().out and (tmp_path / "layouts.png").is_file()
+
+
+@pytest.mark.slow
+def test_frontier_prints_rows_beside_baselines_resumes_and_joins_shards(tmp_path, capsys):
+    pytest.importorskip("pyrender")
+    frontier = load("frontier")
+    args = ["--configs", "fast", "halving 1 basin", "--objects", "2", "--queries", "2", "--resolution", "8", "--render-size", "32",
+            "--threads", "1", "n_views=8"]
+    for k in (0, 1):  # two shards of the objects into one folder, as two processes would
+        frontier.main([*args, "--shard", f"{k}/2", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    table = (tmp_path / "table.md").read_text()
+    assert "| fast | 4 |" in table and "| halving 1 basin | 4 |" in table  # both shards joined: 2 objects x 2 queries
+    assert "| random azimuth | 4 |" in table and "| no change | 4 |" in table and "plot:" in out
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
+        "fast.0of2.json", "fast.1of2.json", "halving_1_basin.0of2.json", "halving_1_basin.1of2.json"]
+    assert (tmp_path / "frontier.png").stat().st_size > 0
+    # a rerun computes nothing and writes the same table
+    frontier.main([*args, "--out", str(tmp_path)])
+    assert "errors" not in capsys.readouterr().out and (tmp_path / "table.md").read_text() == table
+    assert frontier.pareto([(1.0, 0.5), (2.0, 0.4), (3.0, 0.9), (0.5, 0.1)]) == [3, 0, 2]

@@ -132,12 +132,17 @@ def test_demo_preset_uses_the_shipped_model_and_its_timesteps():
 def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
     from gen2sm.search import TrustRegionRefine
 
-    for cfg in (compose("light"), compose("light", ["score=two_side_paper"])):
+    from gen2sm.search import HalvingGridSearch
+
+    for cfg in (compose(None), compose(None, ["score=two_side_paper"]), compose("light", ["search=grid_trust"])):
         search = instantiate_node(cfg, "search", SearchStrategy)
         grid, trust = search.strategies
         assert isinstance(trust, TrustRegionRefine) and trust.starts == 2 and trust.term_stride == 2
         assert grid.keep == 2 and grid.azimuth_rounds == ((-30.0, -15.0, 15.0, 30.0),)
         assert cfg.upright == "image"
+    # the light preset halves its coarse candidates over the views, then refines within the bounds
+    halving, trust = instantiate_node(compose("light"), "search", SearchStrategy).strategies
+    assert isinstance(halving, HalvingGridSearch) and isinstance(trust, TrustRegionRefine) and trust.term_stride == 4
     paper = compose("paper")
     assert isinstance(instantiate_node(paper, "search", SearchStrategy).strategies[-1], SGDRefine) and paper.upright == "looked_at"
     assert [type(s).__name__ for s in instantiate_node(compose("demo"), "search", SearchStrategy).strategies] == ["GridSearch"]
@@ -156,5 +161,6 @@ def test_roll_and_upright_reach_the_estimator():
     assert Gen2SM.from_config("paper", ["backbone=oracle", "backbone.mesh=duck"]).upright == "looked_at"
     with pytest.raises(ValueError, match="upright must be one of"):
         Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "upright=sideways"])
-    score = instantiate_node(compose("light", ["generator.band=[-90,90]", "search.strategies.grid.schedule=sphere"]), "score", Score)
+    score = instantiate_node(compose("light", ["generator.band=[-90,90]", "search=grid_trust", "search.strategies.grid.schedule=sphere"]),
+                             "score", Score)
     assert score.generator.band == (-90.0, 90.0)

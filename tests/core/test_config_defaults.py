@@ -28,6 +28,7 @@ HOMES = {
     "gen2sm.scores.GenerateMatchScore": "score=generate_match",
     "gen2sm.search.Chain": "search=grid_trust",
     "gen2sm.search.GridSearch": "search=grid",
+    "gen2sm.search.HalvingGridSearch": "search=halving",
     "gen2sm.search.TrustRegionRefine": "search=grid_trust",
     "gen2sm.search.SGDRefine": "search=grid_sgd",
     "gen2sm.search.CMASearch": "search=cma_sgd",

@@ -11,12 +11,13 @@ def test_one_side_brings_its_search_unless_one_is_named():
         assert list(compose(preset, ["score=one_side"]).search.strategies) == ["grid", "cma", "trust"], preset
     assert list(compose("paper", ["score=one_side", "search=grid_sgd"]).search.strategies) == ["grid", "sgd"]
     assert list(compose("paper", ["score=two_side"]).search.strategies) == ["grid", "sgd"]  # the paper preset's
-    assert list(compose("light", ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the default
+    assert list(compose(None, ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the default
+    assert list(compose("light", ["score=two_side"]).search.strategies) == ["halving", "trust"]  # the light preset's
     assert list(compose("demo", ["score=two_side"]).search.strategies) == ["grid"]  # the demo preset's own choice
     assert list(compose("light", ["search=grid_trust"]).search.strategies) == ["grid", "trust"]
     # what each brings: one-side's narrow basins get the azimuth round at every coarse elevation and a
     # cautious model restart; two-side's half-view gradients restart the model after every rejection
-    one, two = compose("light", ["score=one_side"]).search.strategies, compose("light", []).search.strategies
+    one, two = compose("light", ["score=one_side"]).search.strategies, compose(None, []).search.strategies
     assert one.grid.refine_all_elevations and one.grid.refine_alternatives and one.trust.reset_cos == 0.5
     assert not two.grid.get("refine_all_elevations", False) and two.trust.reset_cos == 1.0
 
@@ -34,7 +35,7 @@ def test_pose_score_is_the_loss_at_the_returned_pose_on_all_terms():
     ref = ref.with_elevation(ref.meta["looked_at_viewpoint"]["elevation"])
     query = query.with_elevation(query.meta["looked_at_viewpoint"]["elevation"])
     est = Gen2SM.from_config("light", ["backbone=oracle", "backbone.mesh=duck", "backbone.render_size=64",
-                                       "backbone.resolution=16", "n_views=4", "progress=false"])
+                                       "backbone.resolution=16", "n_views=4", "progress=false", "score_at_pose=true"])
     state = est.prepare_reference(ref)
     pose = est.estimate(state, query)
     objective = est.score.objective(est.backbone, state, query)
@@ -119,8 +120,8 @@ def test_every_top_level_knob_is_read_by_something():
 
     text = "\n".join(p.read_text() for p in CONFIG_DIR.rglob("*.yaml"))
     interpolated = set(re.findall(r"\$\{(?:oc\.select:)?([A-Za-z_][A-Za-z0-9_]*)", text))
-    read_by_the_estimator = {"upright", "progress", "bounds"}  # Gen2SM.from_config
-    for preset in (None, "paper", "light", "demo"):
+    read_by_the_estimator = {"upright", "progress", "bounds", "score_at_pose"}  # Gen2SM.from_config
+    for preset in (None, "paper", "light", "fast", "demo"):
         cfg = compose(preset)
         knobs = {k for k in cfg if k not in ("backbone", "score", "search", "elevation", "roll")}
         assert knobs <= interpolated | read_by_the_estimator, (preset, knobs - interpolated - read_by_the_estimator)

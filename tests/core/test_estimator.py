@@ -64,3 +64,23 @@ def test_bad_input(est):
         Gen2SM(object(), est.score, est.search)
     with pytest.raises(ValueError, match="Score"):
         Gen2SM(est.backbone, object(), est.search)
+
+
+
+def test_score_at_pose_off_saves_the_final_scoring_rows():
+    def make(score_at_pose):
+        score = TwoSideScore(generator=BackboneGenerator(n_views=8), n_samples=1)
+        return Gen2SM(ToyBackbone(), score, Chain([GridSearch()]), progress=False, score_at_pose=score_at_pose)
+
+    on, off = make(True), make(False)
+    ref, query = toy_view(30.0, 15.0, known_elevation=30.0), toy_view(50.0, 150.0)
+    a, b = on.estimate(on.prepare_reference(ref), query), off.estimate(off.prepare_reference(ref), query)
+    assert (a.elevation, a.azimuth) == (b.elevation, b.azimuth)
+    assert a.rows - b.rows == 2 * 8 * 1  # one candidate on every view, both directions, M = 1
+    assert a.score >= 0 and b.score != b.score  # nan
+    assert json.loads(json.dumps(b.to_dict()))["score"] is None  # valid JSON: null
+    # the light and fast presets save those rows; paper and the default keep them
+    from gen2sm.config import compose
+
+    assert [bool(compose(p, ["backbone=tiny_random"]).score_at_pose) for p in ("light", "fast", "paper")] == [False, False, True]
+    assert Gen2SM.from_config("fast", ["backbone=tiny_random", "n_views=2"]).score_at_pose is False

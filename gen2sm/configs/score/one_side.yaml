@@ -14,5 +14,6 @@ score:
   weighting: ${weighting}
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
+  max_memory_gb: ${max_memory_gb}
   reference_input: generation
   seed: ${seed}

@@ -1,0 +1,9 @@
+# The official coarse-to-fine grid without its final elevation round (preset=fast: the search starts at
+# a given or estimated elevation and keeps it): coarse elevations x azimuths every 45 degrees, then the
+# azimuth rounds +-{15, 30} and +-{5, 10} at the best elevation.
+_target_: gen2sm.search.Chain
+strategies:
+  grid:
+    _target_: gen2sm.search.GridSearch
+    schedule: official
+    final_elevation_offsets: []
