@@ -211,7 +211,7 @@ class HalvingGridSearch(SearchStrategy):
         n_terms = max(1, int(getattr(objective, "n_terms", 1)))
         rungs = [min(r, n_terms) for r in self.rungs]
         trace: list[Evaluation] = []
-        # loss[(el, az)] = (sum over the terms evaluated so far, how many of the ordered terms that is)
+        # loss[p]: the sum over the terms evaluated at p so far, the first depth[p] of ``order``
         loss: dict[tuple[float, float], float] = {}
         depth: dict[tuple[float, float], int] = {}
         order = self._order(objective, n_terms, None)
