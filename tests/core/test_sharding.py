@@ -444,7 +444,7 @@ ONE_PROCESS = ("import sys\nfrom gen2sm.cli import main\nrc = main(sys.argv[1:])
 @pytest.mark.slow  # ~60-180 s on the shared 2-core CPU (three fresh processes, the Fabric launch)
 def test_estimate_on_two_cpu_processes_prints_one_process_estimate_once(images):
     args = ["estimate", str(images / "ref.png"), str(images / "query.png"), "--ref-elevation", "30", "--query-elevation", "30",
-            "--config", "light", "--quiet", "--json", "backbone=tiny_random", "n_views=2", "n_samples=1", "search=grid",
+            "--config", "light", "--quiet", "--json", "backbone=tiny_random", "n_views=2", "n_samples=1", "search=grid", "score_at_pose=true",
             "+search.strategies.grid.azimuth_step=90", "generator.generation.steps=2"]
     one = subprocess.run([sys.executable, "-c", ONE_PROCESS, *args, "--devices", "1"], env=_env(), capture_output=True,
                          text=True, timeout=240)
