@@ -60,7 +60,7 @@ def test_rolled_queries_and_views_from_below():
     pairs = synthetic_pairs(["procedural:3", "duck"], queries_per_object=2, seed=5, query_elevation=(-40.0, 60.0),
                             query_roll=(-40.0, 40.0))
     assert any(p.query[0] < 0 for p in pairs)
-    results = run_oracle_pairs(pairs, "light", ["n_views=8", "backbone.lighting=flat", "backbone.resolution=16", "roll=grid",
+    results = run_oracle_pairs(pairs, "light", ["n_views=8", "backbone.lighting=flat", "backbone.resolution=16", "roll=grid", "search=grid_trust",
                                                 "roll.step=20", "generator.band=[-90,90]", "search.strategies.grid.schedule=sphere"],
                                known_query_elevation=True)
     errors = [r.rotation_error for r in results]
