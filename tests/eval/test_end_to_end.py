@@ -48,8 +48,8 @@ def test_one_side_score():
 
 
 def test_light_preset_default_search_on_the_oracle():
-    # the default search of every preset but paper (grid ▸ bounded refinement) with the image-upright
-    # reading of the camera: nothing calibrated to the loss scale (the default latent scale)
+    # the light preset's search (successive halving over the views ▸ bounded refinement) with the
+    # image-upright reading of the camera: nothing calibrated to the loss scale (the default latent scale)
     results = run_oracle_pairs(PAIRS[::2], "light", ["n_views=8", "backbone.lighting=flat"])  # 6 pairs, 4 objects
     errors = [r.rotation_error for r in results]
     assert len(results) == 6 and statistics.median(errors) < 1.5 and max(errors) < 10.0, errors
