@@ -67,6 +67,24 @@ def _alternatives(cache: dict[tuple[float, float], float], elevation: float, azi
     return out
 
 
+def coarse_elevations(init: Candidate, bounds: Bounds, offsets: Sequence[float], open_bounds: Sequence[float],
+                      uninformed: Sequence[float]) -> list[float]:
+    """The coarse round's elevations (degrees): ``init.elevation + offsets`` inside the open interval
+    ``open_bounds`` and ``bounds``, or the ``uninformed`` elevations inside ``bounds`` when the initial
+    elevation is unknown; an initial elevation outside the interval starts at its edge."""
+    lo_b, hi_b = bounds.elevation
+    lo, hi = open_bounds
+    lo, hi = max(lo, lo_b - 1e-9), min(hi, hi_b + 1e-9)
+    if init.elevation is None:
+        elevations = [e for e in uninformed if lo_b <= e <= hi_b]
+    else:
+        elevations = [init.elevation + o for o in offsets if lo < init.elevation + o < hi]
+    if not elevations:  # the initial elevation is outside the search interval: start at its edge
+        start = 0.5 * (lo + hi) if init.elevation is None else init.elevation
+        elevations = [min(max(start, lo + 1e-6), hi - 1e-6)]
+    return elevations
+
+
 def _key(elevation: float, azimuth: float) -> tuple[float, float]:
     return (round(float(elevation), 6), round(float(azimuth) % 360.0, 6) % 360.0)
 
@@ -173,16 +191,8 @@ class GridSearch(SearchStrategy):
         def best_at(elevation: float) -> tuple[float, float]:
             return _best_at(cache, elevation)
 
-        lo_b, hi_b = bounds.elevation
-        lo, hi = self.coarse_elevation_bounds
-        lo, hi = max(lo, lo_b - 1e-9), min(hi, hi_b + 1e-9)
-        if init.elevation is None:
-            elevations = [e for e in self.uninformed_elevations if lo_b <= e <= hi_b]
-        else:
-            elevations = [init.elevation + o for o in self.coarse_elevation_offsets if lo < init.elevation + o < hi]
-        if not elevations:  # the initial elevation is outside the search interval: start at its edge
-            start = 0.5 * (lo + hi) if init.elevation is None else init.elevation
-            elevations = [min(max(start, lo + 1e-6), hi - 1e-6)]
+        elevations = coarse_elevations(init, bounds, self.coarse_elevation_offsets, self.coarse_elevation_bounds,
+                                       self.uninformed_elevations)
         n_az = max(1, int(round(360.0 / self.azimuth_step)))
         azimuths = [i * self.azimuth_step for i in range(n_az)]
 

@@ -49,7 +49,7 @@ from tqdm.auto import tqdm
 
 from gen2sm._checks import check_positive_int
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchObjective, SearchResult, SearchStrategy, azimuth_gap
-from gen2sm.search.grid import SCHEDULES
+from gen2sm.search.grid import SCHEDULES, coarse_elevations
 
 __all__ = ["HalvingGridSearch", "VIEW_ORDERS", "spread_terms", "nearest_terms"]
 
@@ -174,16 +174,8 @@ class HalvingGridSearch(SearchStrategy):
     # -- helpers -----------------------------------------------------------------------------------
     def _coarse(self, init: Candidate, bounds: Bounds) -> list[tuple[float, float]]:
         """The coarse candidates, as :class:`gen2sm.search.GridSearch` chooses them."""
-        lo_b, hi_b = bounds.elevation
-        lo, hi = self.coarse_elevation_bounds
-        lo, hi = max(lo, lo_b - 1e-9), min(hi, hi_b + 1e-9)
-        if init.elevation is None:
-            elevations = [e for e in self.uninformed_elevations if lo_b <= e <= hi_b]
-        else:
-            elevations = [init.elevation + o for o in self.coarse_elevation_offsets if lo < init.elevation + o < hi]
-        if not elevations:
-            start = 0.5 * (lo + hi) if init.elevation is None else init.elevation
-            elevations = [min(max(start, lo + 1e-6), hi - 1e-6)]
+        elevations = coarse_elevations(init, bounds, self.coarse_elevation_offsets, self.coarse_elevation_bounds,
+                                       self.uninformed_elevations)
         n_az = max(1, int(round(360.0 / self.azimuth_step)))
         return [(round(float(e), 6), round(i * self.azimuth_step, 6)) for e in elevations for i in range(n_az)]
 
