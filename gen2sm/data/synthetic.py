@@ -182,6 +182,38 @@ def _import_trimesh():
     return optional_import("trimesh", "gen2sm.data.synthetic.Renderer")
 
 
+def _handle(x: Any) -> int:
+    """The address of an EGL handle (display, surface or context); 0 for a null one."""
+    import ctypes
+
+    if x is None:
+        return 0
+    if isinstance(x, int):
+        return x
+    return ctypes.cast(x, ctypes.c_void_p).value or 0
+
+
+def _current_egl() -> tuple[Any, Any, Any, Any] | None:
+    """``(display, draw, read, context)`` of the calling thread's current EGL context, or None.
+
+    None when no context is current (or EGL cannot say), so there is nothing to restore.
+    """
+    try:
+        from OpenGL import EGL
+
+        context = EGL.eglGetCurrentContext()
+        if not _handle(context):
+            return None
+        return (
+            EGL.eglGetCurrentDisplay(),
+            EGL.eglGetCurrentSurface(EGL.EGL_DRAW),
+            EGL.eglGetCurrentSurface(EGL.EGL_READ),
+            context,
+        )
+    except Exception:  # no EGL library: nothing was current through it
+        return None
+
+
 def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
@@ -536,7 +568,10 @@ class Renderer:
 
         Other renderers stay usable: with EGL, pyrender's own ``OffscreenRenderer.delete`` would
         terminate the EGL display that all contexts on the device share, so only this renderer's
-        context is destroyed here.
+        context is destroyed here, and whichever context was current before the call is current
+        again after it. That matters because ``close`` also runs from ``__del__``, which the garbage
+        collector may call in the middle of another renderer's draw (while pyrender links a shader
+        program, say); leaving no context current there would fail that draw.
         """
         renderer, self._renderer = getattr(self, "_renderer", None), None
         if renderer is None:
@@ -545,16 +580,19 @@ class Renderer:
         if type(platform).__name__ != "EGLPlatform":
             renderer.delete()
             return
-        from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+        from OpenGL import EGL
 
+        previous = _current_egl()
         try:
             platform.make_current()
             renderer._renderer.delete()
         finally:
             display, context = platform._egl_display, platform._egl_context
             if display is not None and context is not None:
-                eglMakeCurrent(display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
-                eglDestroyContext(display, context)
+                EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+                EGL.eglDestroyContext(display, context)
+                if previous is not None and _handle(previous[3]) != _handle(context):
+                    EGL.eglMakeCurrent(*previous)
             platform._egl_context = None
             platform._egl_display = None  # never eglTerminate the shared display
             # pyrender's __del__ would call delete() again; leave it nothing to do

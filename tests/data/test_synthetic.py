@@ -445,3 +445,40 @@ def test_public_names():
     for name in synthetic.__all__:
         assert getattr(synthetic, name).__doc__ or name in ("MESH_NAMES",)
     assert isinstance(Render.meta, property)
+
+
+def test_closing_a_renderer_mid_draw_leaves_the_drawing_renderer_its_context(obj, monkeypatch):
+    """``close`` (also run by ``__del__``, i.e. by the garbage collector at any allocation) restores
+    the context that was current, so another renderer's draw in progress goes on. Known answer: the
+    interrupted draw equals the same draw by a fresh renderer, pixel for pixel."""
+    egl = pytest.importorskip("OpenGL.EGL")
+    from OpenGL.GL import shaders
+
+    expected = Renderer(obj, size=32, lighting="lit")
+    want = expected.render(20.0, 75.0)
+    expected.close()
+
+    drawing = Renderer(obj, size=32, lighting="lit")
+    victim = Renderer(obj, size=32, lighting="lit")
+    victim.render(0.0, 0.0)
+    platform = getattr(drawing._renderer, "_platform", None)
+    if type(platform).__name__ != "EGLPlatform":
+        pytest.skip("the context bookkeeping under test is EGL's")
+    link = shaders.glLinkProgram
+    closed = []
+
+    def link_after_a_collection(program):
+        if not closed:  # the collector frees another renderer while this one links its first program
+            victim.close()
+            closed.append(synthetic._handle(egl.eglGetCurrentContext()))
+        return link(program)
+
+    monkeypatch.setattr(shaders, "glLinkProgram", link_after_a_collection)
+    context = synthetic._handle(platform._egl_context)
+    got = drawing.render(20.0, 75.0)
+    monkeypatch.undo()
+    drawing.close()
+    assert closed == [context]  # the drawing renderer's context was current again after the close
+    np.testing.assert_array_equal(got.image, want.image)
+    np.testing.assert_array_equal(got.mask, want.mask)
+    assert victim._renderer is None
