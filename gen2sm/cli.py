@@ -249,6 +249,12 @@ def _eval_parser(sub: Any) -> None:
                        no_self_help="drop a self-pair (reference = query)")
     ev.add_argument("--unknown-elevations", action="store_true",
                     help="give the views no elevation even where the dataset knows it (use with elevation=one2345)")
+    ev.add_argument("--protocol", default=None, choices=("paper",),
+                    help="the authors' evaluation protocol (gen2sm.eval.protocol): elevations estimated by One-2-3-45 at "
+                    "the official settings, none given; the query with the reference's intrinsics; recorded in the "
+                    "results header (default: gen2sm's evaluation)")
+    ev.add_argument("--loftr-weights", default=None, metavar="FILE",
+                    help="with --protocol: One-2-3-45's LoFTR weights (indoor_ds_new.ckpt) for the elevation matcher (default SIFT)")
     ev.add_argument("--limit", type=int, default=None, help="only the first N pairs")
     ev.add_argument("--name", default=None, help="row name in reports (default: the results file's stem)")
     ev.add_argument("--accelerator", default="cpu", help="Lightning Fabric accelerator: cpu, gpu, auto (default cpu)")
@@ -270,6 +276,11 @@ def _report_parser(sub: Any) -> None:
     )
     report.add_argument("results", nargs="+", help="results files (.jsonl)")
     report.add_argument("--out", default="gen2sm_report", metavar="DIR", help="output folder (default gen2sm_report)")
+    report.add_argument("--delta", default="rotation", choices=("rotation", "camera"),
+                        help="the viewpoint change δ that splits Table 2: the relative rotation's angle (default) or the "
+                        "angle between the cameras' optical axes (the paper defines neither)")
+    report.add_argument("--paper-rows", action="store_true",
+                        help="also print Tables 1-2 in the paper's layout with its published rows (labelled) beside the runs")
 
 
 #: the functions that add each sub-command's parser, in the order ``gen2sm --help`` lists the commands
@@ -321,7 +332,7 @@ def _eval(args: argparse.Namespace) -> int:
         args.dataset, args.out, args.config, args.overrides, kind=args.kind, max_pairs=args.max_pairs, seed=args.seed,
         include_self=not args.no_self, known_elevations=not args.unknown_elevations, limit=args.limit, name=args.name,
         accelerator=args.accelerator, devices=devices, num_nodes=args.num_nodes, strategy=args.strategy,
-        progress=not args.quiet,
+        progress=not args.quiet, protocol=args.protocol, loftr_weights=args.loftr_weights,
     )
     if int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0:
         from gen2sm.eval.metrics import pose_metrics
@@ -345,8 +356,10 @@ def _demo(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from gen2sm.eval.report import write_report
 
-    rows = write_report(args.results, args.out)
+    rows = write_report(args.results, args.out, delta=args.delta, paper_rows=args.paper_rows)
     print((Path(args.out) / "table1.md").read_text(), end="")
+    if args.paper_rows:
+        print("\n" + (Path(args.out) / "paper_tables.md").read_text(), end="")
     print(f"{len(rows)} row(s); tables and plots in {args.out}")
     return 0
 

@@ -41,6 +41,7 @@ __all__ = [
     "scaled_linear_alphas_cumprod",
     "stratified_timesteps",
     "ddim_timesteps",
+    "ldm_ddim_timesteps",
     "ddim_scheduler",
     "add_noise",
     "v_target",
@@ -130,6 +131,30 @@ def ddim_timesteps(steps: int = 50, num_train_timesteps: int = NUM_TRAIN_TIMESTE
             f"{steps} steps with offset {offset} exceed the {num_train_timesteps} training timesteps; use fewer steps"
         )
     return torch.arange(steps - 1, -1, -1, dtype=torch.int64) * ratio + offset
+
+
+def ldm_ddim_timesteps(steps: int, num_train_timesteps: int = NUM_TRAIN_TIMESTEPS) -> torch.Tensor:
+    """The DDIM timesteps of the original LDM sampler (``ddim_discretize="uniform"``), descending, ``int64``.
+
+    ``range(0, T, T // steps) + 1``: the official Zero123 and One-2-3-45 code asks for ``steps`` but
+    samples at every ``T // steps``-th timestep, which is more steps when ``steps`` does not divide
+    ``T``: "75" steps are 77 (stride 13: 989, 976, …, 1). Where ``steps`` divides ``T`` this is
+    :func:`ddim_timesteps` (50 → 981, 961, …, 1). Pass the result as the ``steps`` of
+    :func:`gen2sm.backbones.sampling.ddim_generate` (any backbone's ``generate``) to sample at them.
+
+    Example:
+        >>> t = ldm_ddim_timesteps(75)
+        >>> len(t), t[:3].tolist(), t[-1].item()
+        (77, [989, 976, 963], 1)
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 1 <= steps < num_train_timesteps:
+        raise ValueError(f"steps must be an integer in [1, {num_train_timesteps - 1}], got {steps!r}")
+    stride = num_train_timesteps // int(steps)
+    timesteps = torch.arange(0, num_train_timesteps, stride, dtype=torch.int64).flip(0) + 1
+    if int(timesteps[0]) > num_train_timesteps - 1:
+        raise ValueError(f"{steps} steps (stride {stride}) reach timestep {int(timesteps[0])}, beyond the "
+                         f"{num_train_timesteps} training timesteps; use at most {num_train_timesteps // 2} steps")
+    return timesteps
 
 
 def add_noise(x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor, alphas_cumprod: torch.Tensor) -> torch.Tensor:

@@ -20,6 +20,7 @@ from abc import abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
@@ -66,6 +67,36 @@ def guided_output(
     return out_u + guidance * (out_c - out_u)
 
 
+def _explicit_timesteps(steps: Any, alphas_cumprod: torch.Tensor) -> tuple[torch.Tensor, int]:
+    """``(timesteps, n)`` for a given descending sequence: diffusers' DDIM steps from ``t`` to ``t - T // n``.
+
+    Raises:
+        ValueError: not a 1-D descending sequence of integers of one stride within ``[0, T)``, or a
+            stride no step count gives.
+    """
+    T = int(alphas_cumprod.shape[0])
+    try:
+        t = torch.as_tensor(steps)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"steps must be an integer or a sequence of timesteps, got {steps!r}") from exc
+    if t.ndim != 1 or t.numel() < 1 or t.dtype.is_floating_point or t.dtype == torch.bool:
+        raise ValueError(f"steps as timesteps must be a 1-D sequence of integers, got {steps!r}")
+    t = t.to(torch.int64)
+    if int(t.min()) < 0 or int(t.max()) >= T:
+        raise ValueError(f"timesteps must lie in [0, {T}), got {int(t.min())}..{int(t.max())}")
+    if t.numel() == 1:
+        return t, 1  # one step, to the end of the schedule
+    gaps = t[:-1] - t[1:]
+    stride = int(gaps[0])
+    if stride <= 0 or bool((gaps != stride).any()):
+        raise ValueError("timesteps must descend with one stride (as ldm_ddim_timesteps gives), got "
+                         f"{t[:4].tolist()}{'…' if t.numel() > 4 else ''}")
+    n = T // stride
+    if T // n != stride:
+        raise ValueError(f"a stride of {stride} timesteps is not T // n for any step count n (T = {T})")
+    return t, n
+
+
 def ddim_generate(
     *,
     n: int,
@@ -96,8 +127,12 @@ def ddim_generate(
             DDIM's η-variance exceeds ``1 - ᾱ_prev`` and the step would be NaN, so that step is taken
             deterministically (η = 0).
         device, dtype: where and in what dtype the model runs.
-        steps, eta, generator: DDIM steps, stochasticity, and the seeded generator of every draw
-            (starting noise per chunk, then the step noise), in that order.
+        steps: DDIM steps (the scheduler's own spacing: "leading" for Zero123), or the timesteps
+            themselves, a descending sequence of constant stride such as
+            :func:`gen2sm.diffusion.ldm_ddim_timesteps` (the original LDM sampler's: "75" steps are
+            77), each step going to the timestep one stride below.
+        eta, generator: DDIM's stochasticity, and the seeded generator of every draw (starting noise
+            per chunk, then the step noise), in that order.
         batch_size: rows per chunk.
         progress: a progress bar over the chunks.
         initial_noise: ``(n, *latent_shape)`` starting noise instead of drawing it (with ``eta = 0``
@@ -105,12 +140,17 @@ def ddim_generate(
     """
     if initial_noise is not None and tuple(initial_noise.shape) != (n, *latent_shape):
         raise ValueError(f"initial_noise must have shape {(n, *latent_shape)}, got {tuple(initial_noise.shape)}")
+    explicit = None if isinstance(steps, (int, np.integer)) and not isinstance(steps, bool) else _explicit_timesteps(steps, alphas_cumprod)
     images = []
     for i in tqdm(range(0, n, batch_size), desc="generate", disable=not progress, leave=False):
         sl = slice(i, min(i + batch_size, n))
         rows = sl.stop - sl.start
         sched = scheduler()
-        sched.set_timesteps(steps)
+        if explicit is None:
+            sched.set_timesteps(steps)
+        else:
+            sched.set_timesteps(explicit[1])  # its stride: the scheduler steps from t to t - T // this
+            sched.timesteps = explicit[0].clone()
         denoise = denoiser(sl)
         if initial_noise is not None:
             latents = initial_noise[sl].to(device=device, dtype=dtype)

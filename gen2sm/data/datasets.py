@@ -91,6 +91,7 @@ def pair_to_dict(pair: PosePair) -> dict[str, Any]:
         "reference_elevation": pair.reference_elevation, "query_elevation": pair.query_elevation,
         "reference_pose": mat(pair.reference_pose), "query_pose": mat(pair.query_pose), "source": pair.source,
         "viewpoint_change": pair.viewpoint_change,
+        "viewpoint_change_camera": pair.camera_direction_change,
     }
 
 
@@ -110,7 +111,7 @@ def pair_from_dict(d: dict[str, Any]) -> PosePair:
     )
 
 
-def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True) -> Any:
+def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True, intrinsics: str = "own") -> Any:
     """One image of a pair (``side``: ``"reference"`` or ``"query"``) as a :class:`gen2sm.images.View`.
 
     Where the dataset knows the elevations (a z-up frame), the view gets its pose in
@@ -121,14 +122,22 @@ def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True) -> 
     unless the image carries one of its own (a PNG written by
     :func:`gen2sm.data.synthetic.save_render`, whose viewpoint is kept as rendered).
 
+    ``intrinsics``: ``"own"`` (each image with its own ``K``, gen2sm's default) or ``"reference"``
+    (the query too with the reference's ``K``, as the authors' evaluation code does:
+    ``gen2sm eval --protocol paper``).
+
     Raises:
-        ValueError: a bad ``side``, a missing or unreadable image or mask, or an image whose object is too small.
+        ValueError: a bad ``side`` or ``intrinsics``, a missing or unreadable image or mask, or an image
+            whose object is too small.
     """
     from gen2sm.images import load_view
 
     if side not in ("reference", "query"):
         raise ValueError(f"side must be 'reference' or 'query', got {side!r}")
-    path, mask, K = getattr(pair, side), getattr(pair, f"{side}_mask"), getattr(pair, f"{side}_K")
+    if intrinsics not in ("own", "reference"):
+        raise ValueError(f"intrinsics must be 'own' or 'reference', got {intrinsics!r}")
+    path, mask = getattr(pair, side), getattr(pair, f"{side}_mask")
+    K = pair.reference_K if intrinsics == "reference" else getattr(pair, f"{side}_K")
     elevation, pose = getattr(pair, f"{side}_elevation"), getattr(pair, f"{side}_pose")
     if not Path(path).is_file():
         raise ValueError(f"{pair.object}: image {path} is missing")

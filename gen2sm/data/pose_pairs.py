@@ -140,8 +140,25 @@ class PosePair:
 
     @property
     def viewpoint_change(self) -> float:
-        """δ: the angle of the ground-truth relative rotation, degrees."""
+        """δ: the angle of the ground-truth relative rotation (its axis angle), degrees.
+
+        gen2sm's definition of the viewpoint change that splits Table 2 (neither the paper nor the
+        authors' code defines it); :attr:`camera_direction_change` is the other reading.
+        """
         return float(geometry.rotation_error(self.rotation, np.eye(3)))
+
+    @property
+    def camera_direction_change(self) -> float:
+        r"""δ read as the angle between the two cameras' optical axes, degrees: :math:`\arccos R_{33}`.
+
+        ``R = R_q R_rᵀ`` maps the reference's optical axis ``e_3`` to ``R e_3`` in the query's camera
+        frame, whose own axis is ``e_3``. It ignores a roll about the axes (a query rolled by 90° in
+        place has a camera-direction change of 0° and a rotation angle of 90°), and for cameras that
+        look at the object it is the angle between the camera directions seen from the object: two
+        cameras 60° up and 180° apart in azimuth are 60° apart this way, 180° by
+        :attr:`viewpoint_change`.
+        """
+        return float(np.degrees(np.arccos(np.clip(float(np.asarray(self.rotation)[2, 2]), -1.0, 1.0))))
 
 
 def e2vg_pair_indices(n: int, reference: int, max_pairs: int = 20, seed: int = 0) -> list[tuple[int, int]]:

@@ -32,12 +32,22 @@ Differences from the official code (stated, not hidden): matches come from a :mo
 plugin (SIFT by default; LoFTR from a local file as One-2-3-45 uses); the error is the capped
 Sampson distance above, with each pair's translation direction fitted to its matches (only the
 hypothesised rotations are trusted, ``translation="free"``); the image itself is matched too, as a
-fifth view at the hypothesised elevation (``use_image``); the searched range and steps are options
-(official: polar 11..81 by 10, then ±10 by 1, i.e. elevations 0..89); a pair of views with fewer
-than ``min_matches`` matches is left out, and a repeat with fewer than ``min_pairs`` informative
-pairs left is dropped (official: none); if no repeat is usable the estimate is ``fallback``
-degrees (official: 45°) and ``details["fallback"]`` is true. Official generation settings: DDIM
-"75" steps, guidance 3, η = 1, 10 repeats on GSO, 5 on NAVI, 8 for custom images.
+fifth view at the hypothesised elevation (``use_image``); the searched elevations are options
+(``search="grid"``: ``elevation_range`` by ``coarse_step``, then the best ± ``coarse_step`` by
+``fine_step``; ``search="official"``: the authors' candidates, :meth:`One2345Elevation.coarse_candidates`
+and :meth:`~One2345Elevation.fine_candidates`). Which matches count (``drop``):
+
+* ``"pairs"`` (gen2sm's default): a pair of views with fewer than ``min_matches`` matches is left
+  out, and a repeat with fewer than ``min_pairs`` informative pairs left is dropped;
+* ``"repeats"`` (the authors' code, which drops whole repeats, not pairs: a repeat in which some
+  pair of views has fewer than ``min_matches`` matches — none, with the official ``min_matches=1``
+  — is left out, every pair of a kept repeat counts).
+
+If no repeat is usable the estimate is ``fallback`` degrees (official: 45°) and
+``details["fallback"]`` is true. Official generation settings: DDIM "75" steps of the original LDM
+sampler (77 steps, ``step_spacing="ldm"``, :func:`gen2sm.diffusion.ldm_ddim_timesteps`), guidance 3,
+η = 1, 10 repeats on GSO, 5 on NAVI, 8 for custom images (``gen2sm eval --protocol paper`` sets
+them all, :mod:`gen2sm.eval.protocol`).
 """
 
 from __future__ import annotations
@@ -224,8 +234,13 @@ class One2345Elevation(ElevationEstimator):
         repeats: independent generations of the four views whose errors are summed (official 10 on
             GSO; a deterministic backbone such as the oracle needs 1).
         steps, guidance, eta: the generation's DDIM settings (official 75 → 77 steps, 3.0, 1.0).
+        step_spacing: ``"scheduler"`` (the backbone's own DDIM spacing: ``steps`` steps) or ``"ldm"``
+            (the original LDM sampler's, as the official code samples: every ``T // steps``-th
+            timestep, :func:`gen2sm.diffusion.ldm_ddim_timesteps`).
         seed: generation seed of the first repeat (repeat ``k`` uses ``seed + k``).
-        elevation_range: ``(lo, hi)`` degrees searched (official 0..89).
+        search: ``"grid"`` (the three settings below) or ``"official"`` (the authors' candidates,
+            which ignore them: :meth:`coarse_candidates`, :meth:`fine_candidates`).
+        elevation_range: ``(lo, hi)`` degrees searched (``search="grid"``).
         coarse_step: spacing of the coarse round, degrees; the fine round covers the best coarse
             elevation ± ``coarse_step`` at ``fine_step``.
         fine_step: spacing of the fine round, degrees.
@@ -233,10 +248,12 @@ class One2345Elevation(ElevationEstimator):
             does not report their ``K`` (default: Zero123's ``280/256``).
         max_error: each match's Sampson distance is capped at this many pixels (of a 256-px image;
             scaled with the image size).
-        min_matches: a pair of views is used only with at least this many matches.
+        min_matches: a pair of views counts only with at least this many matches (``drop="pairs"``),
+            or a repeat counts only if every pair has this many (``drop="repeats"``; official 1).
         min_pairs: a repeat is used only if at least this many of its informative pairs are (all but
             the pairs among the higher view, the lower view and the image, which share a meridian:
             module docstring).
+        drop: ``"pairs"`` or ``"repeats"`` (module docstring: what is left out when matches are few).
         fallback: the elevation returned when no repeat is usable (official 45).
         prior_elevation: the condition elevation passed to backbones that need one to generate
             (Stable Zero123's ``relative+condition_elevation`` signature); others ignore it.
@@ -266,6 +283,8 @@ class One2345Elevation(ElevationEstimator):
         guidance: float = 3.0,
         eta: float = 1.0,
         seed: int = 0,
+        step_spacing: str = "scheduler",
+        search: str = "grid",
         elevation_range: Sequence[float] = (0.0, 89.0),
         coarse_step: float = 10.0,
         fine_step: float = 1.0,
@@ -279,6 +298,7 @@ class One2345Elevation(ElevationEstimator):
         translation: str = "free",
         use_image: bool = True,
         pair_weight: str = "equal",
+        drop: str = "pairs",
     ) -> None:
         options = dict(matcher_options or {})
         if matcher_weights is not None:
@@ -315,6 +335,15 @@ class One2345Elevation(ElevationEstimator):
         if pair_weight not in ("equal", "matches"):
             raise ValueError(f"pair_weight must be 'equal' or 'matches', got {pair_weight!r}")
         self.use_image, self.pair_weight = bool(use_image), pair_weight
+        for name, value, known in (("step_spacing", step_spacing, ("scheduler", "ldm")), ("search", search, ("grid", "official")),
+                                   ("drop", drop, ("pairs", "repeats"))):
+            if value not in known:
+                raise ValueError(f"{name} must be one of {', '.join(map(repr, known))}, got {value!r}")
+        if step_spacing == "ldm":
+            from gen2sm.diffusion import ldm_ddim_timesteps
+
+            ldm_ddim_timesteps(self.steps)  # a step count the LDM spacing can take
+        self.step_spacing, self.search, self.drop = step_spacing, search, drop
 
     def config(self) -> dict:
         return {
@@ -323,7 +352,43 @@ class One2345Elevation(ElevationEstimator):
             "elevation_range": list(self.elevation_range), "coarse_step": self.coarse_step, "fine_step": self.fine_step,
             "focal": self.focal, "max_error": self.max_error, "min_matches": self.min_matches, "min_pairs": self.min_pairs, "fallback": self.fallback,
             "translation": self.translation, "use_image": self.use_image, "pair_weight": self.pair_weight,
+            "step_spacing": self.step_spacing, "search": self.search, "drop": self.drop,
         }
+
+    # -- the searched elevations -------------------------------------------------------------------
+    def coarse_candidates(self) -> list[float]:
+        """The coarse round's elevations (degrees), in the order ties are broken (the first wins).
+
+        ``search="official"``: the authors' polar angles 11, 21, …, 81 (``arange(11, 90, 10)``), i.e.
+        elevations 79, 69, …, 9; ``"grid"``: ``elevation_range`` by ``coarse_step``, ascending.
+        """
+        if self.search == "official":
+            return [90.0 - c for c in range(11, 90, 10)]
+        lo, hi = self.elevation_range
+        return [float(e) for e in np.arange(lo, hi + 1e-9, self.coarse_step)]
+
+    def fine_candidates(self, best: float) -> list[float]:
+        """The fine round's elevations (degrees) around the coarse round's ``best``, in tie-break order.
+
+        ``search="official"``: the polar angles ``c1 − 10 … c1 + 9`` by 1 around ``c1 = 90 − best``
+        without polar 10 (the authors' ``arange(c1 - 10, c1 + 10, 1)`` minus 10): elevations
+        ``best + 10`` down to ``best − 9``, never 80; ``"grid"``: ``best ± coarse_step`` by
+        ``fine_step`` within ``elevation_range``, ascending.
+        """
+        if self.search == "official":
+            c1 = int(round(90.0 - best))
+            return [90.0 - c for c in range(c1 - 10, c1 + 10) if c != 10]
+        lo, hi = self.elevation_range
+        return [float(e) for e in np.arange(max(lo, best - self.coarse_step), min(hi, best + self.coarse_step) + 1e-9, self.fine_step)]
+
+    def _steps(self, backbone: Any) -> Any:
+        """What ``generate`` is given as ``steps``: the count, or the LDM spacing's timesteps."""
+        if self.step_spacing == "scheduler":
+            return self.steps
+        from gen2sm.diffusion import NUM_TRAIN_TIMESTEPS, ldm_ddim_timesteps
+
+        ab = getattr(backbone, "alphas_cumprod", None)
+        return ldm_ddim_timesteps(self.steps, int(ab.shape[0]) if isinstance(ab, torch.Tensor) else NUM_TRAIN_TIMESTEPS).tolist()
 
     # -- the four views and their matches ----------------------------------------------------------
     def generate_views(self, backbone: Any, view: Any, repeat: int = 0, progress: bool = False) -> tuple[torch.Tensor, list[np.ndarray]]:
@@ -338,7 +403,7 @@ class One2345Elevation(ElevationEstimator):
                 torch.deg2rad(d[:, 0]).float().to(dev), torch.deg2rad(d[:, 1]).float().to(dev),
                 torch.zeros(len(OFFSETS), device=dev),
                 cond_elevation=torch.full((len(OFFSETS),), math.radians(self.prior_elevation), device=dev),
-                steps=self.steps, guidance=self.guidance, eta=self.eta,
+                steps=self._steps(backbone), guidance=self.guidance, eta=self.eta,
                 generator=torch.Generator().manual_seed(self.seed + repeat), progress=progress,
             )
         images = (out.images.float().clamp(0, 1) * 255).round() / 255.0  # 8-bit, as the official code's PNGs
@@ -404,6 +469,10 @@ class One2345Elevation(ElevationEstimator):
             matches = self.match_views(images)
             n = [len(m) for m in matches.values()]
             counts.append(n)
+            if self.drop == "repeats":  # the authors' rule: a repeat with a pair short of matches is left out whole
+                if all(c >= self.min_matches for c in n):
+                    usable.append((matches, Ks, images.shape[-1]))
+                continue
             kept = {k: m for k, m in matches.items() if len(m) >= self.min_matches}
             if sum(1 for k in kept if k not in UNINFORMATIVE) >= self.min_pairs:
                 usable.append((kept, Ks, images.shape[-1]))
@@ -419,13 +488,12 @@ class One2345Elevation(ElevationEstimator):
         def total(e: float) -> float:
             return sum(self.error(e, m, K, s) for m, K, s in usable)
 
-        lo, hi = self.elevation_range
-        coarse = np.arange(lo, hi + 1e-9, self.coarse_step)
-        coarse_err = [total(float(e)) for e in coarse]
-        best = float(coarse[int(np.argmin(coarse_err))])
-        fine = np.arange(max(lo, best - self.coarse_step), min(hi, best + self.coarse_step) + 1e-9, self.fine_step)
-        fine_err = [total(float(e)) for e in fine]
-        elevation = float(fine[int(np.argmin(fine_err))])
-        details.update({"fallback": False, "coarse": {"elevation": coarse.tolist(), "error": coarse_err},
-                        "fine": {"elevation": fine.tolist(), "error": fine_err}})
+        coarse = self.coarse_candidates()
+        coarse_err = [total(e) for e in coarse]
+        best = coarse[int(np.argmin(coarse_err))]
+        fine = self.fine_candidates(best)
+        fine_err = [total(e) for e in fine]
+        elevation = fine[int(np.argmin(fine_err))]
+        details.update({"fallback": False, "coarse": {"elevation": coarse, "error": coarse_err},
+                        "fine": {"elevation": fine, "error": fine_err}})
         return ElevationEstimate(elevation, self.name, details, time.perf_counter() - start)

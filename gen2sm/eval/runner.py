@@ -27,6 +27,15 @@ left out, as :mod:`gen2sm.eval.results` reads every results file, and cut before
 whose configuration or settings differ from the header of an existing ``OUT`` (or shard) is refused:
 its results would mix two estimators.
 
+**The paper's protocol** (``--protocol paper``, :mod:`gen2sm.eval.protocol`): no ground-truth
+elevation reaches the estimator, One-2-3-45 estimates them at the official settings (its overrides
+come before the user's), the query is loaded with the reference's intrinsics; the header records it
+(``settings["protocol"]`` and ``protocol``), so a resume with another protocol, or none, is refused.
+Without ``--protocol`` the settings are what they always were.
+
+Each pair row records both readings of the viewpoint change: ``viewpoint_change`` (the angle of the
+relative rotation) and ``viewpoint_change_camera`` (the angle between the optical axes).
+
 **The oracle** (``backbone=oracle``, test-only) renders a known mesh: when its ``backbone.mesh`` is
 left unset, each object's mesh is taken from the dataset (the folder format's ``"object"``, which
 :func:`gen2sm.data.folder.render_folder_dataset` writes). The true viewpoints it conditions on come
@@ -157,6 +166,7 @@ def _pair_row(pair: PosePair, ref_view: Any, query_view: Any, pose: Any, rank: i
     row: dict[str, Any] = {
         "kind": "pair", "object": pair.object, "reference_index": pair.reference_index, "query_index": pair.query_index,
         "reference": str(pair.reference), "query": str(pair.query), "viewpoint_change": pair.viewpoint_change,
+        "viewpoint_change_camera": pair.camera_direction_change,
         "rotation_error": error, "elevation_error": None, "reference_elevation_error": None,
         "estimate": pose.to_dict(), "rank": rank,
     }
@@ -196,6 +206,8 @@ def run_eval(
     num_nodes: int = 1,
     strategy: str = "auto",
     progress: bool = True,
+    protocol: str | None = None,
+    loftr_weights: str | os.PathLike | None = None,
 ) -> Path:
     """Evaluate on a dataset and write (or complete) the results file ``out`` (module docstring).
 
@@ -210,6 +222,13 @@ def run_eval(
         name: the row name in reports (default: ``out``'s stem).
         accelerator, devices, num_nodes, strategy: Lightning Fabric's.
         progress: a progress bar with the running accuracy.
+        protocol: ``None`` (gen2sm's evaluation, as described by the arguments above) or
+            ``"paper"``: the authors' protocol (:mod:`gen2sm.eval.protocol`): no ground-truth
+            elevation reaches the estimator (``known_elevations`` is then ignored), One-2-3-45 at the
+            official settings estimates them, the query gets the reference's intrinsics; its
+            overrides come before ``overrides`` (which win). Recorded in the header
+            (``settings["protocol"]`` and ``protocol``) and checked on resume.
+        loftr_weights: with ``protocol``, a LoFTR weights file for the elevation matcher (else SIFT).
 
     Returns:
         ``out``.
@@ -221,7 +240,8 @@ def run_eval(
     if out.suffix != ".jsonl":
         raise ValueError(f"the results file must end in .jsonl, got {out}")
     run = _plan(dataset, out, config, overrides, kind=kind, max_pairs=max_pairs, seed=seed, include_self=include_self,
-                known_elevations=known_elevations, limit=limit, name=name)
+                known_elevations=known_elevations, limit=limit, name=name, protocol=protocol, loftr_weights=loftr_weights)
+    known_elevations = run.known_elevations
     fabric = _launch(accelerator, devices, num_nodes, strategy)
     rank, world = fabric.global_rank, fabric.world_size
     todo = _todo(run, rank, world)
@@ -248,31 +268,49 @@ class _Run:
     cfg: Any  # the composed configuration
     per_object: bool  # the oracle's mesh comes from each pair's object
     header: dict[str, Any]  # the header line, without the model identity
+    known_elevations: bool = True  # the views get their ground-truth elevations
+    intrinsics: str = "own"  # "reference": the query is loaded with the reference's K (the paper protocol)
 
 
 def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, overrides: Sequence[str], *, kind: str,
-          max_pairs: int, seed: int, include_self: bool, known_elevations: bool, limit: int | None, name: str | None) -> _Run:
+          max_pairs: int, seed: int, include_self: bool, known_elevations: bool, limit: int | None, name: str | None,
+          protocol: str | None = None, loftr_weights: str | os.PathLike | None = None) -> _Run:
     """Read the pairs, compose the estimator's configuration and check it against earlier results of ``out``."""
     from gen2sm.config import compose
 
+    chosen = None
+    if protocol is not None:
+        from gen2sm.eval.protocol import get_protocol
+
+        chosen = get_protocol(protocol, dataset, kind, loftr_weights)
+        known_elevations = chosen.known_elevations
+    elif loftr_weights is not None:
+        raise ValueError("loftr_weights is for a protocol (--protocol paper); otherwise set elevation.matcher=loftr "
+                         "elevation.matcher_weights=FILE")
     pairs = read_pairs(dataset, kind, max_pairs, seed, include_self)
     if limit is not None:
         if int(limit) < 1:
             raise ValueError(f"limit must be >= 1, got {limit}")
         pairs = pairs[: int(limit)]
     overrides = [str(o) for o in overrides]
-    cfg = compose(config, overrides)
+    cfg = compose(config, [*(chosen.overrides if chosen else ()), *overrides])
     per_object = _needs_mesh(cfg)
     if per_object and any(p.source is None for p in pairs):
         raise ValueError("backbone.mesh is unset and the dataset does not name each object's mesh (\"object\" in poses.json); "
                          "set backbone.mesh=... or evaluate a dataset written by render_folder_dataset")
     settings = {"config_name": str(config), "overrides": overrides, "kind": kind, "max_pairs": int(max_pairs), "seed": int(seed),
                 "include_self": bool(include_self), "known_elevations": bool(known_elevations), "limit": limit}
+    if chosen is not None:  # only then: the settings of results made without a protocol stay as they were
+        settings["protocol"] = chosen.name
     parts = out.parent / (out.name + ".parts")
     header = results_header(cfg, settings, str(Path(dataset).resolve()), name or out.stem, {})
+    if chosen is not None:
+        header["protocol"] = chosen.to_dict()
     for existing in (out, *_shards(parts)):
         _check_same(_read_lines(existing)[0], header, existing)
-    return _Run(out, parts, pairs, config, overrides, cfg, per_object, header)
+    composed = [*(chosen.overrides if chosen else ()), *overrides]  # what every rank composes its estimator from
+    return _Run(out, parts, pairs, config, composed, cfg, per_object, header, bool(known_elevations),
+                chosen.intrinsics if chosen else "own")
 
 
 def _shards(parts: Path) -> list[Path]:
@@ -342,7 +380,7 @@ def _evaluate(run: _Run, todo: list[list[PosePair]], shard: Path, known_elevatio
             ref_view = load_pair_view(group[0], "reference", known_elevations)  # the same image for the whole group
             state = est.prepare_reference(ref_view)
             for pair in group:
-                query_view = load_pair_view(pair, "query", known_elevations)
+                query_view = load_pair_view(pair, "query", known_elevations, intrinsics=run.intrinsics)
                 pose = est.estimate(state, query_view)
                 row = _pair_row(pair, ref_view, query_view, pose, rank)
                 _append(handle, row)

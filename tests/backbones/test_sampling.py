@@ -59,3 +59,41 @@ def test_randn_draws_on_the_generator_device_in_float32():
     a = randn((2, 3), torch.Generator().manual_seed(7), torch.device("cpu"), torch.bfloat16)
     b = torch.randn((2, 3), generator=torch.Generator().manual_seed(7)).to(torch.bfloat16)
     assert a.dtype == torch.bfloat16 and torch.equal(a, b)
+
+
+def test_explicit_timesteps_follow_the_original_ldm_ddim_sampler():
+    """Known answer: the official code's DDIM "75" steps (LDM's uniform discretisation, written out
+    here: every 13th timestep from 1, 77 of them) and its update x_prev = √ᾱ_prev x̂0 + √(1-ᾱ_prev) ε
+    (η = 0; the last step to ᾱ_0), computed by hand against ddim_generate given those timesteps."""
+    from gen2sm.diffusion import ldm_ddim_timesteps
+
+    official = [1 + 13 * k for k in range(77)][::-1]
+    assert ldm_ddim_timesteps(75).tolist() == official
+    ab = scaled_linear_alphas_cumprod()
+    seen = []
+
+    def eps(z, t):
+        seen.append(int(t[0]))
+        return 0.1 * z + 0.05
+
+    noise = torch.randn(2, 1, 2, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    out = ddim_generate(n=2, denoiser=_stub(eps), decode=lambda z: 1e-3 * z, scheduler=ddim_scheduler, latent_shape=(1, 2, 2),
+                        alphas_cumprod=ab, device=torch.device("cpu"), dtype=torch.float32, steps=ldm_ddim_timesteps(75),
+                        eta=0.0, initial_noise=noise.float())
+    assert seen == official
+    x = noise.clone()
+    for i, t in enumerate(official):
+        a_t = float(ab[t])
+        a_prev = float(ab[official[i + 1]]) if i + 1 < len(official) else float(ab[0])
+        e = 0.1 * x + 0.05
+        x0 = (x - (1 - a_t) ** 0.5 * e) / a_t**0.5
+        x = a_prev**0.5 * x0 + (1 - a_prev) ** 0.5 * e
+    torch.testing.assert_close((out.double() * 2 - 1) / 1e-3, x, rtol=1e-3, atol=1e-3)
+    with pytest.raises(ValueError, match="one stride"):
+        ddim_generate(n=1, denoiser=_stub(eps), decode=lambda z: z, scheduler=ddim_scheduler, latent_shape=(1, 2, 2),
+                      alphas_cumprod=ab, device=torch.device("cpu"), dtype=torch.float32, steps=[900, 500, 450])
+    with pytest.raises(ValueError, match=r"in \[0, 1000\)"):
+        ddim_generate(n=1, denoiser=_stub(eps), decode=lambda z: z, scheduler=ddim_scheduler, latent_shape=(1, 2, 2),
+                      alphas_cumprod=ab, device=torch.device("cpu"), dtype=torch.float32, steps=[1000, 500])
+    with pytest.raises(ValueError, match="at most 500"):
+        ldm_ddim_timesteps(999)

@@ -239,3 +239,73 @@ def test_a_configured_fixed_elevation_also_starts_the_query():
     assert est.estimate(state, toy_view(20.0, 40.0)).initial_elevation == 33.0
     plain = Gen2SM.from_config("light", base, backbone=ToyBackbone())
     assert plain.estimate(plain.prepare_reference(toy_view(30.0, 0.0, known_elevation=30.0)), toy_view(20.0, 40.0)).initial_elevation is None
+
+
+def test_official_search_candidates_are_the_authors():
+    """Written out from the authors' code (not from gen2sm's constants): coarse polar angles
+    arange(11, 90, 10), fine arange(c1 - 10, c1 + 10, 1) without polar 10; elevation = 90 - polar."""
+    est = One2345Elevation(search="official")
+    assert est.coarse_candidates() == [79.0, 69.0, 59.0, 49.0, 39.0, 29.0, 19.0, 9.0]
+    # best coarse elevation 79 (polar 11): polar 1..20 without 10
+    assert est.fine_candidates(79.0) == [89.0, 88.0, 87.0, 86.0, 85.0, 84.0, 83.0, 82.0, 81.0,
+                                         79.0, 78.0, 77.0, 76.0, 75.0, 74.0, 73.0, 72.0, 71.0, 70.0]
+    # best 39 (polar 51): polar 41..60, elevations 49 down to 30: ten above, nine below
+    assert est.fine_candidates(39.0) == [float(e) for e in range(49, 29, -1)]
+    # best 9 (polar 81): polar 71..90, elevations 19 down to 0
+    assert est.fine_candidates(9.0) == [float(e) for e in range(19, -1, -1)]
+    # gen2sm's grid: 0..80 by 10, then the best +- 10 by 1 within 0..89
+    grid = One2345Elevation()
+    assert grid.coarse_candidates() == [float(e) for e in range(0, 90, 10)]
+    assert grid.fine_candidates(30.0) == [float(e) for e in range(20, 41)]
+    assert grid.fine_candidates(80.0) == [float(e) for e in range(70, 90)]
+    with pytest.raises(ValueError, match="search must be one of"):
+        One2345Elevation(search="polar")
+    with pytest.raises(ValueError, match="drop must be one of"):
+        One2345Elevation(drop="views")
+    with pytest.raises(ValueError, match="step_spacing must be one of"):
+        One2345Elevation(step_spacing="uniform")
+    with pytest.raises(ValueError, match="at most 500"):
+        One2345Elevation(steps=999, step_spacing="ldm")
+
+
+def _stub_matches(counts):
+    """Matches of every pair (i, j) of five views with ``counts[(i, j)]`` identical random matches (default 8)."""
+    out = {}
+    for i in range(5):
+        for j in range(i + 1, 5):
+            k = counts.get((i, j), 8)
+            pts = np.random.default_rng(10 * i + j).uniform(60, 200, (k, 2))
+            out[(i, j)] = Matches(pts, pts + 1.0, np.ones(k))
+    return out
+
+
+@pytest.mark.parametrize("drop, used", [("repeats", 1), ("pairs", 2)])
+def test_drop_repeats_is_the_authors_rule_and_pairs_gen2sms(monkeypatch, drop, used):
+    """The authors' code leaves out a whole repeat in which some pair has no match; gen2sm's default
+    leaves out only that pair (and keeps the repeat while enough informative pairs remain)."""
+    from tests._toy import ToyBackbone, toy_view
+
+    est = One2345Elevation(repeats=2, drop=drop, min_matches=1)
+    repeats = iter([_stub_matches({}), _stub_matches({(0, 2): 0})])
+    monkeypatch.setattr(est, "match_views", lambda images: next(repeats))
+    found = est.estimate(ToyBackbone(), toy_view(30.0, 0.0))
+    assert found.details["repeats_used"] == used and not found.details["fallback"]
+    assert found.details["matches"][1][1] == 0  # pair (0, 2) of the second repeat: no match
+
+
+def test_ldm_spacing_asks_the_backbone_for_the_official_timesteps(monkeypatch):
+    """step_spacing="ldm" hands generate the 77 timesteps of the official "75" (every 13th from 1)."""
+    from tests._toy import ToyBackbone, toy_view
+
+    backbone, asked = ToyBackbone(), []
+    generate = backbone.generate
+
+    def spy(*args, **kwargs):
+        asked.append(kwargs["steps"])
+        return generate(*args, **kwargs)
+
+    monkeypatch.setattr(backbone, "generate", spy)
+    with pytest.warns(RuntimeWarning):  # the toy's blank views match nothing: the fallback
+        One2345Elevation(repeats=1, steps=75, step_spacing="ldm").estimate(backbone, toy_view(30.0, 0.0))
+        One2345Elevation(repeats=1, steps=75).estimate(backbone, toy_view(30.0, 0.0))
+    assert list(asked[0]) == [1 + 13 * k for k in range(77)][::-1] and asked[1] == 75

@@ -35,8 +35,8 @@ def test_tables_average_over_objects_and_split_by_viewpoint_change(tmp_path, cap
     t2 = list(csv.reader(open(tmp_path / "rep" / "table2.csv")))
     hard = dict(zip(t2[0], t2[1]))
     # δ >= 120: x {3} -> 1; y {50, 20} -> 0.5 at 30°
-    assert hard["pairs δ≥120°"] == "3" and hard["acc@30 δ≥120° (%)"] == "75.0" and hard["pairs δ≥150°"] == "1"
-    assert dict(zip(t2[0], t2[2]))["pairs δ≥120°"] == "0" and dict(zip(t2[0], t2[2]))["acc@30 δ≥120° (%)"] == "–"
+    assert hard["pairs δ_rot≥120°"] == "3" and hard["acc@30 δ_rot≥120° (%)"] == "75.0" and hard["pairs δ_rot≥150°"] == "1"
+    assert dict(zip(t2[0], t2[2]))["pairs δ_rot≥120°"] == "0" and dict(zip(t2[0], t2[2]))["acc@30 δ_rot≥120° (%)"] == "–"
     for f in ("table1.md", "table2.md", "error_cdf.png", "accuracy_vs_change.png", "per_object.png", "metrics.json"):
         assert (tmp_path / "rep" / f).is_file()
     assert not (tmp_path / "rep" / "worst_pairs.png").exists()  # no images on this machine

@@ -11,6 +11,8 @@ steps: 50
 guidance: 3.0
 eta: 1.0
 seed: ${seed}
+step_spacing: scheduler  # scheduler (the backbone's DDIM spacing) or ldm (the official code's: 75 steps are 77)
+search: grid           # grid (elevation_range, coarse_step, fine_step) or official (polar 11..81 by 10, then -9..+10 by 1 without 80)
 elevation_range: [0.0, 89.0]
 coarse_step: 10.0
 fine_step: 1.0
@@ -23,3 +25,4 @@ prior_elevation: 30.0
 translation: free      # fit each pair's translation; only the hypothesised rotations are trusted
 use_image: true        # match the image itself too, as a fifth view
 pair_weight: equal
+drop: pairs            # pairs (drop the pairs short of min_matches) or repeats (the authors': drop a repeat with such a pair)
