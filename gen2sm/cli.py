@@ -69,7 +69,11 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     """The options of the commands that prepare a reference (``estimate``, ``prepare``), and the overrides epilog."""
     _add_config(p)
     p.add_argument("--ref-elevation", type=float, default=None, metavar="DEG", help="reference camera elevation, degrees")
-    p.add_argument("--ref-mask", default=None, metavar="PATH", help="reference object mask (default: alpha or non-white)")
+    p.add_argument("--ref-mask", default=None, metavar="PATH|auto",
+                   help="reference object mask file, or 'auto' (GrabCut, no weights); default: the alpha channel, else the "
+                   "non-white pixels on a white background, else auto")
+    p.add_argument("--save-masks", default=None, metavar="DIR",
+                   help="write the mask used for each image as DIR/<image stem>_mask.png (8-bit, 255 = object, the image's resolution)")
     _add_quiet(p)
     p.epilog = (
         "KEY=VALUE arguments after the positional ones are configuration overrides, e.g. "
@@ -88,7 +92,7 @@ def _estimate_parser(sub: Any) -> None:
     est.add_argument("ref", metavar="REF", help="reference image, or a folder written by 'gen2sm prepare'")
     est.add_argument("query", metavar="QUERY", help="query image")
     est.add_argument("--query-elevation", type=float, default=None, metavar="DEG", help="initial query elevation, if known")
-    est.add_argument("--query-mask", default=None, metavar="PATH", help="query object mask")
+    est.add_argument("--query-mask", default=None, metavar="PATH|auto", help="query object mask file, or 'auto' (as --ref-mask)")
     _add_json(est)
     est.add_argument("--trace", action="store_true", help="with --json: include every evaluated candidate")
     est.add_argument("--devices", default="1", metavar="N",
@@ -466,17 +470,42 @@ def _estimator(args: argparse.Namespace):
     return Gen2SM.from_config(args.config, overrides)
 
 
-def _reference(est, args: argparse.Namespace):
-    """The reference state: a folder written by ``gen2sm prepare`` loaded, or the reference image prepared."""
+def _reference_view(args: argparse.Namespace) -> Any:
+    """The reference image as a view (``None`` for a folder written by ``gen2sm prepare``)."""
     from gen2sm.images import load_view
-    from gen2sm.scores.state import ReferenceState
 
     if Path(args.ref).is_dir():
         if args.ref_elevation is not None:
             raise ValueError("--ref-elevation cannot change a prepared reference; prepare it again instead")
+        return None
+    return load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+
+
+def _reference(est, args: argparse.Namespace, view: Any = None):
+    """The reference state: a folder written by ``gen2sm prepare`` loaded, or the reference image (``view``) prepared."""
+    from gen2sm.scores.state import ReferenceState
+
+    view = view if view is not None else _reference_view(args)
+    if view is None:
         return ReferenceState.load(args.ref)
-    view = load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+    _save_mask(view, args)
     return est.prepare_reference(view)
+
+
+def _save_mask(view: Any, args: argparse.Namespace) -> None:
+    """``--save-masks DIR``: the mask ``view`` was cut with, at its image's resolution, as ``DIR/<stem>_mask.png``."""
+    folder = getattr(args, "save_masks", None)
+    if folder is None or not view.original:
+        return
+    import numpy as np
+    from PIL import Image
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    stem = Path(str(view.name)).stem or "image"
+    path = Path(folder) / f"{stem}_mask.png"
+    Image.fromarray(np.asarray(view.original["mask"], dtype=np.uint8) * 255).save(path)
+    if not getattr(args, "json", False) and not getattr(args, "quiet", False):
+        print(f"{view.name}: mask by {view.original.get('mask_method', 'given')} -> {path}", file=sys.stderr)
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -558,6 +587,9 @@ def _estimate(args: argparse.Namespace) -> int:
     from gen2sm.images import load_view
 
     devices = _estimate_devices(args.devices)
+    # the images first: a refused mask (or a bad file) is reported before any model is loaded
+    ref_view = _reference_view(args)
+    query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
     fabric = None
     if devices != 1:
         from gen2sm.eval.runner import _launch
@@ -568,8 +600,9 @@ def _estimate(args: argparse.Namespace) -> int:
         est.shard(fabric)
         if fabric.global_rank > 0:
             est.progress = False  # one set of progress bars
-    state = _reference(est, args)
-    query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
+    state = _reference(est, args, ref_view)
+    if fabric is None or fabric.global_rank == 0:
+        _save_mask(query, args)
     pose = est.estimate(state, query)
     if fabric is not None:
         fabric.barrier()

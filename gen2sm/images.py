@@ -487,8 +487,11 @@ def load_view(
             ``(3|4, H, W)`` in [0, 1], PIL image, or a synthetic render (an object with ``image``,
             ``mask``, ``K`` and ``meta`` attributes, such as :class:`gen2sm.data.synthetic.Render`).
         mask: object mask — file path or array ``(H, W)``: bool, 0/1 integers, 8-bit thresholded at
-            125, or float thresholded at 0.5. Default: the alpha channel if there is one, else the pixels that
-            are not white (some channel ``<= white_threshold``).
+            125, or float thresholded at 0.5; ``"auto"`` (an automatic mask, :mod:`gen2sm.masks`:
+            GrabCut seeded from the border, no weights) or a :class:`gen2sm.masks.Masker`. Default:
+            the alpha channel if there is one, else, on a white background
+            (:func:`gen2sm.masks.plain_background`), the pixels that are not white (some channel
+            ``<= white_threshold``), else ``"auto"``. Which one was used is ``View.original["mask_method"]``.
         K: ``(3, 3)`` intrinsics in pixels. Default: the render's K or a PNG's metadata K if present,
             else ``f = sqrt(w^2 + h^2)`` with the principal point at the image centre.
         elevation: elevation of the camera looking at the object, in degrees, if known; within
@@ -512,18 +515,21 @@ def load_view(
     Raises:
         ValueError: unreadable or non-image file, NaN/inf values, a mask of the wrong size, an empty
             mask (no object found), an object smaller than ``min_object_size``, a bad K, or an
-            elevation outside [-90, 90].
+            elevation outside [-90, 90]; :class:`gen2sm.masks.MaskRefused` (a ``ValueError``) for an
+            automatic mask that would give a meaningless pose (no object, nearly the whole image,
+            the border touched on several sides, several similar objects).
     """
     source, mask, K, render_meta = _unpack_render(source, mask, K)
     rgb, alpha, file_meta, default_name = read_image(source)
     label = name or default_name
     meta_all = {**file_meta, **render_meta, **(dict(meta) if meta else {})}
-    m = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label)
+    m, mask_method = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label)
     elevation = _check_view_settings(elevation, size, margin)
     Km = _intrinsics(meta_all["K"] if K is None and "K" in meta_all else K, rgb.shape[1], rgb.shape[0])
     check_finite([roll], "roll")
     roll = float(roll)
     original = {"image": rgb, "mask": m, "K": Km.copy(),
+                "mask_method": mask_method,
                 "settings": {"size": size, "margin": margin, "exact_look_at": exact_look_at,
                              "white_threshold": white_threshold, "min_object_size": min_object_size}}
     look = _look_at(rgb, m, Km, margin=margin, exact=exact_look_at, size=size, roll=roll, name=label)
@@ -558,20 +564,33 @@ def _unpack_render(source: Any, mask: Any, K: Any) -> tuple[Any, Any, Any, dict]
 
 
 def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_threshold: int, min_object_size: int,
-                 name: str) -> np.ndarray:
-    """``(H, W)`` bool object mask of :func:`load_view`: the given ``mask``, else the alpha channel, else not white.
+                 name: str) -> tuple[np.ndarray, str]:
+    """``(mask (H, W) bool, method)`` of :func:`load_view`: the given ``mask``, else the alpha channel, else
+    not white on a white background, else automatic (:mod:`gen2sm.masks`).
 
     Raises:
-        ValueError: a bad mask (:func:`_read_mask`), an empty one, or an object whose bbox is smaller
-            than ``min_object_size`` pixels on its longer side.
+        ValueError: a bad mask (:func:`_read_mask`), an empty one, an object whose bbox is smaller
+            than ``min_object_size`` pixels on its longer side, or a refused automatic mask.
     """
+    from gen2sm import masks
+
     h, w = rgb.shape[:2]
-    if mask is not None:
-        m = _read_mask(mask, (h, w))
+    masker = None
+    if isinstance(mask, masks.Masker):
+        masker = mask
+    elif isinstance(mask, str) and mask == "auto":
+        masker = masks.build_masker("grabcut")
+    if masker is not None:
+        m, method = masker(rgb, name), masker.name
+    elif mask is not None:
+        m, method = _read_mask(mask, (h, w)), "given"
     elif alpha is not None:
-        m = alpha > 125
+        m, method = alpha > 125, "alpha"
+    elif masks.plain_background(rgb, white_threshold):
+        m, method = (rgb <= white_threshold).any(axis=-1), "white background"
     else:
-        m = (rgb <= white_threshold).any(axis=-1)
+        masker = masks.build_masker("grabcut")
+        m, method = masker(rgb, f"{name} (no alpha, no white background: an automatic mask)"), masker.name
     if not m.any():
         raise ValueError(
             f"no object found in {name}: the mask is empty; pass mask=, or an image whose "
@@ -584,7 +603,7 @@ def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_thr
             f"the object in {name} is only {extent[0]}x{extent[1]} pixels; at least {int(min_object_size)} "
             "pixels on its longer side are needed to estimate a pose: pass a larger image of it, or a correct mask"
         )
-    return m
+    return m, method
 
 
 def _check_view_settings(elevation: float | None, size: Any, margin: float) -> float | None:

@@ -15,8 +15,9 @@ def setup():
     memory.clear_cache()
     bb = Zero123Backbone.from_components(*random_components("tiny", seed=0))
     rng = torch.Generator().manual_seed(0)
-    ref = load_view((torch.rand(3, 64, 64, generator=rng) * 255).to(torch.uint8).permute(1, 2, 0).numpy(), elevation=30.0)
-    query = load_view((torch.rand(3, 64, 64, generator=rng) * 255).to(torch.uint8).permute(1, 2, 0).numpy(), elevation=20.0)
+    whole = torch.ones(64, 64, dtype=torch.bool).numpy()  # noise images: the whole image is the "object"
+    ref = load_view((torch.rand(3, 64, 64, generator=rng) * 255).to(torch.uint8).permute(1, 2, 0).numpy(), mask=whole, elevation=30.0)
+    query = load_view((torch.rand(3, 64, 64, generator=rng) * 255).to(torch.uint8).permute(1, 2, 0).numpy(), mask=whole, elevation=20.0)
     return bb, ref, query
 
 

@@ -1,0 +1,174 @@
+"""Automatic object masks: GrabCut on renders composited onto textured backgrounds (IoU against the
+true mask), every refusal, the load_view default, the rembg plugin with a stand-in session, and the
+CLI's --ref-mask auto / --save-masks and its one-line refusal."""
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from gen2sm.data.backgrounds import composite, textured_background
+from gen2sm.images import load_view
+from gen2sm.masks import GrabCutMasker, MaskRefused, RembgMasker, build_masker, check_mask, plain_background
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+def _composited(seeds, size=160, seed=0):
+    """(image without alpha, true mask, render) of procedural objects composited onto textured backgrounds."""
+    pytest.importorskip("pyrender")
+    from gen2sm.data.synthetic import Renderer, procedural_object
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in seeds:
+        with Renderer(procedural_object(s), size=size) as renderer:
+            r = renderer.render(rng.uniform(0, 50), rng.uniform(0, 360))
+        for kind in ("noise", "stripes"):
+            out.append((composite(r, textured_background(kind, rng, size)), r.mask, r))
+    return out
+
+
+def test_backgrounds_are_seeded_and_checked():
+    a, b = (textured_background("photo", np.random.default_rng(1), 32) for _ in range(2))
+    assert a.shape == (32, 32, 3) and a.dtype == np.uint8 and np.array_equal(a, b)
+    with pytest.raises(ValueError, match="unknown background"):
+        textured_background("sky", np.random.default_rng(1), 32)
+
+
+def _iou(a, b):
+    return float((a & b).sum() / (a | b).sum())
+
+
+def test_grabcut_finds_held_out_objects_on_textured_backgrounds():
+    ious = [_iou(GrabCutMasker()(img), truth) for img, truth, _ in _composited(range(910000, 910004))]
+    assert np.mean(ious) >= 0.85 and min(ious) >= 0.6, [round(i, 3) for i in ious]
+
+
+def test_grabcut_is_deterministic_and_keeps_the_resolution():
+    (img, truth, _), _ = _composited([910010])
+    a, b = GrabCutMasker()(img), GrabCutMasker()(img)
+    assert a.shape == truth.shape and a.dtype == bool and np.array_equal(a, b)
+    big = np.asarray(Image.fromarray(img).resize((480, 480), Image.NEAREST))  # shrunk for GrabCut, back to 480
+    assert GrabCutMasker()(big).shape == (480, 480)
+
+
+def _disc(h, w, cy, cx, r):
+    yy, xx = np.mgrid[:h, :w]
+    return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
+
+
+def test_check_mask_refuses_each_meaningless_mask_and_keeps_the_largest_component():
+    with pytest.raises(MaskRefused, match="found no object"):
+        check_mask(np.zeros((50, 50), bool), "a.jpg")
+    with pytest.raises(MaskRefused, match="covers 97% of the image"):
+        check_mask(np.ones((50, 50), bool) & ~_disc(50, 50, 25, 25, 5), "a.jpg")
+    band = np.zeros((50, 50), bool)
+    band[20:30, :] = True  # touches the left and the right sides
+    with pytest.raises(MaskRefused, match="touches 2 sides"):
+        check_mask(band, "a.jpg")
+    two = _disc(60, 60, 20, 15, 8) | _disc(60, 60, 40, 45, 7)
+    with pytest.raises(MaskRefused, match="several similar-sized objects"):
+        check_mask(two, "a.jpg")
+    speck = _disc(60, 60, 30, 30, 12)
+    speck[2:4, 50:52] = True
+    kept = check_mask(speck, "a.jpg")
+    assert np.array_equal(kept, _disc(60, 60, 30, 30, 12))  # the speck is dropped
+    edge = _disc(60, 60, 30, 5, 10)  # cut off by one side only: allowed
+    assert check_mask(edge).sum() == edge.sum()
+    with pytest.raises(MaskRefused) as info:
+        check_mask(two, "a.jpg")
+    assert "\n" not in str(info.value) and "a.jpg" in str(info.value) and "--ref-mask" in str(info.value)
+
+
+def test_a_photo_of_clutter_with_no_object_is_refused():
+    rng = np.random.default_rng(3)
+    clutter = (rng.random((120, 160, 3)) * 255).astype(np.uint8)
+    with pytest.raises(MaskRefused):
+        load_view(clutter)
+
+
+def test_load_view_picks_the_mask_by_what_the_image_has(tmp_path):
+    (img, truth, render), _ = _composited([910020])
+    view = load_view(img)  # no alpha, no white background: automatic
+    assert view.original["mask_method"] == "grabcut" and _iou(view.original["mask"], truth) > 0.8
+    white = load_view(render.image)
+    assert white.original["mask_method"] == "white background" and np.array_equal(white.original["mask"], truth)
+    rgba = np.concatenate([img, (truth * 255).astype(np.uint8)[..., None]], -1)
+    assert load_view(rgba).original["mask_method"] == "alpha"
+    assert load_view(img, mask=truth).original["mask_method"] == "given"
+    assert load_view(render.image, mask="auto").original["mask_method"] == "grabcut"
+    assert plain_background(render.image) and not plain_background(img)
+    with pytest.raises(ValueError, match="unknown masker"):
+        build_masker("sam")
+
+
+class _StandInSession:
+    """rembg's session interface: predict(PIL image) -> [L-mode PIL mask]."""
+
+    def __init__(self, mask):
+        self.mask, self.calls = mask, 0
+
+    def predict(self, image):
+        self.calls += 1
+        assert image.size == (self.mask.shape[1], self.mask.shape[0])
+        return [Image.fromarray((self.mask * 200).astype(np.uint8), mode="L")]
+
+
+def test_rembg_plugin_thresholds_its_sessions_mask_and_never_downloads(tmp_path):
+    truth = _disc(64, 64, 30, 34, 14)
+    session = _StandInSession(truth)
+    masker = RembgMasker(session=session)
+    got = masker(np.zeros((64, 64, 3), np.uint8))
+    assert np.array_equal(got, truth) and session.calls == 1
+    assert load_view(np.zeros((64, 64, 3), np.uint8), mask=masker).original["mask_method"] == "rembg"
+    with pytest.raises(MaskRefused, match="found no object"):  # 200/255 is under a threshold of 0.9
+        RembgMasker(session=session, threshold=0.9)(np.zeros((64, 64, 3), np.uint8))
+    with pytest.raises(MaskRefused, match="rembg mask found no object"):
+        RembgMasker(session=_StandInSession(np.zeros((64, 64), bool)))(np.zeros((64, 64, 3), np.uint8))
+    with pytest.raises(ValueError, match="never downloads"):
+        RembgMasker()
+    with pytest.raises(ValueError, match="does not exist"):
+        RembgMasker(model_path=tmp_path / "u2net.onnx")
+
+
+def test_cli_refuses_a_bad_mask_in_one_line_before_loading_a_model(tmp_path, capsys):
+    from gen2sm.cli import main
+
+    rng = np.random.default_rng(4)
+    Image.fromarray((rng.random((96, 128, 3)) * 255).astype(np.uint8)).save(tmp_path / "clutter.jpg")
+    (img, _, _), _ = _composited([910030])
+    Image.fromarray(img).save(tmp_path / "object.png")
+    # backbone=zero123 with a path that does not exist: it is never reached, the mask is refused first
+    rc = main(["estimate", str(tmp_path / "object.png"), str(tmp_path / "clutter.jpg"), "backbone=zero123",
+               "backbone.path=/nonexistent", "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "clutter.jpg" in err and "mask" in err and err.count("\n") == 1
+
+
+def test_cli_save_masks_writes_the_masks_used(tmp_path, capsys):
+    from gen2sm.cli import main
+    from gen2sm.data.synthetic import save_render
+
+    pytest.importorskip("pyrender")
+    from gen2sm.data.synthetic import Renderer, procedural_object
+
+    rng, renders = np.random.default_rng(5), []
+    with Renderer(procedural_object(910040), size=160) as renderer:
+        for name, (el, az) in zip(("ref", "query"), ((25.0, 30.0), (35.0, 80.0))):
+            r = renderer.render(el, az)
+            img = composite(r, textured_background("noise", rng, 160))
+            save_render(dataclasses.replace(r, image=img), tmp_path / f"{name}.png")  # the oracle reads the PNG's viewpoint
+            renders.append((img, r.mask, r))
+    rc = main(["estimate", str(tmp_path / "ref.png"), str(tmp_path / "query.png"), "--save-masks", str(tmp_path / "masks"),
+               "--json", "--quiet", "backbone=oracle", "backbone.mesh=procedural:910040", "backbone.render_size=64",
+               "backbone.resolution=16", "score=one_side", "search=grid", "--ref-mask", "auto", "--query-mask", "auto",
+               "--ref-elevation", "25", "--query-elevation", "35"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["query"]
+    for name, (_, truth, _) in zip(("ref", "query"), renders):
+        saved = np.asarray(Image.open(tmp_path / "masks" / f"{name}_mask.png"))
+        assert saved.dtype == np.uint8 and saved.shape == truth.shape and set(np.unique(saved)) <= {0, 255}
+        assert _iou(saved == 255, truth) > 0.8
