@@ -481,6 +481,30 @@ def _reference_view(args: argparse.Namespace) -> Any:
     return load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
 
 
+def _assume(args: argparse.Namespace, ref_view: Any, query: Any) -> None:
+    """What ``gen2sm estimate`` assumes for photos, said on standard error (unless ``--quiet``).
+
+    A reference without an elevation (no ``--ref-elevation``, and none known to the image) and no
+    ``elevation=`` override: ``elevation=one2345`` estimates it (and the query's start). Each image's
+    mask method and the source of its K are stated.
+    """
+    said = []
+    chosen = any(o.split("=", 1)[0].lstrip("+~") == "elevation" for o in args.overrides)
+    if ref_view is not None and ref_view.elevation is None and not chosen:
+        args.overrides = ["elevation=one2345", *args.overrides]
+        said.append("no reference elevation given: estimated by One-2-3-45 (elevation=one2345; pass --ref-elevation DEG "
+                    "if you know it)")
+    for view in (ref_view, query):
+        if view is None or not view.original:
+            continue
+        K = view.original["K"]
+        source = {"exif": "the photo's EXIF focal length"}.get(view.meta.get("K_from"), "the image's metadata" if "K" in view.meta
+                                                                  else "assumed (f = image diagonal, centred)")
+        said.append(f"{view.name}: mask from {view.original.get('mask_method', 'given')}, K {source}: f = {K[0][0]:.0f} px")
+    if said and not args.quiet:
+        print("\n".join(f"gen2sm: {line}" for line in said), file=sys.stderr)
+
+
 def _reference(est, args: argparse.Namespace, view: Any = None):
     """The reference state: a folder written by ``gen2sm prepare`` loaded, or the reference image (``view``) prepared."""
     from gen2sm.scores.state import ReferenceState
@@ -590,6 +614,7 @@ def _estimate(args: argparse.Namespace) -> int:
     # the images first: a refused mask (or a bad file) is reported before any model is loaded
     ref_view = _reference_view(args)
     query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
+    _assume(args, ref_view, query)
     fabric = None
     if devices != 1:
         from gen2sm.eval.runner import _launch

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -39,7 +40,7 @@ from gen2sm._checks import check_elevation, check_finite
 
 __all__ = [
     "View", "LookAt", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image",
-    "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta", "MODEL_INPUTS",
+    "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta", "MODEL_INPUTS", "exif_intrinsics",
 ]
 
 #: the two framings of a prepared view fed to a model: ``"generation"`` (:attr:`View.generation_image`,
@@ -212,7 +213,8 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
     Accepts a path, a PIL image, a numpy array ``(H, W)``, ``(H, W, 3)`` or ``(H, W, 4)`` (uint8, or
     float in [0, 1]), or a tensor ``(3|4, H, W)`` / ``(H, W)`` float in [0, 1]. A PNG written by
     :func:`gen2sm.data.synthetic.save_render` also yields its metadata. A file's EXIF orientation
-    is applied (the image as a viewer shows it, as E2VG reads NAVI's photos).
+    is applied (the image as a viewer shows it, as E2VG reads NAVI's photos), and a photo's EXIF
+    35 mm-equivalent focal length, where present, gives ``meta["K"]`` (:func:`exif_intrinsics`).
     """
     meta: dict = {}
     name = "image"
@@ -230,6 +232,10 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
         except (UnidentifiedImageError, OSError, SyntaxError) as exc:
             raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
         meta = decode_meta(text, str(path)) or {}
+        if "K" not in meta:
+            K_exif = exif_intrinsics(img, pil.width, pil.height)
+            if K_exif is not None:
+                meta = {**meta, "K": K_exif.tolist(), "K_from": "exif"}
         source = pil
     if isinstance(source, Image.Image):
         img = source
@@ -335,6 +341,49 @@ def generation_thumbnail(warp: np.ndarray, size: int) -> np.ndarray:
     canvas = Image.new("RGB", (size, size), (255, 255, 255))
     canvas.paste(img, ((size - img.width) // 2, (size - img.height) // 2))
     return np.asarray(canvas)
+
+
+#: the diagonal of a 36 x 24 mm frame, in mm: a 35 mm-equivalent focal length f35 is f35 / this of the image diagonal
+FULL_FRAME_DIAGONAL_MM = float(np.hypot(36.0, 24.0))
+
+
+def exif_intrinsics(image: Image.Image, width: int, height: int) -> np.ndarray | None:
+    """``(3, 3)`` intrinsics from a photo's EXIF ``FocalLengthIn35mmFilm``, or ``None`` without one.
+
+    ``f = f35 / 43.27 mm × sqrt(w² + h²)`` pixels (a 35 mm-equivalent focal length is defined on the
+    36 × 24 mm frame's diagonal), principal point at the centre. ``width`` and ``height`` are the
+    image's as shown (after its EXIF orientation). The default without EXIF, :func:`_default_K`, is
+    the same rule at f35 = 43.27 mm (a "normal" lens).
+
+    Example:
+        >>> img = Image.new("RGB", (40, 30))
+        >>> exif = Image.Exif()
+        >>> exif.get_ifd(0x8769)[0xA405] = 28
+        >>> round(float(exif_intrinsics(_with_exif(img, exif), 40, 30)[0, 0]), 3)  # 28 / 43.27 * 50
+        32.358
+    """
+    try:
+        f35 = image.getexif().get_ifd(0x8769).get(0xA405)
+    except Exception:  # unreadable EXIF: as if there were none
+        return None
+    try:
+        f35 = float(f35)
+    except (TypeError, ValueError):
+        return None
+    if not (math.isfinite(f35) and f35 > 0):
+        return None
+    f = f35 / FULL_FRAME_DIAGONAL_MM * float(np.hypot(width, height))
+    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
+
+
+def _with_exif(image: Image.Image, exif: Image.Exif) -> Image.Image:
+    """``image`` as read back from a JPEG saved with ``exif`` (for the example above)."""
+    import io
+
+    buf = io.BytesIO()
+    image.save(buf, format="JPEG", exif=exif.tobytes())
+    buf.seek(0)
+    return Image.open(buf)
 
 
 def _default_K(width: int, height: int) -> np.ndarray:

@@ -55,7 +55,7 @@ def test_estimate_json_and_prepare_then_estimate(pngs, capsys):
     [
         (["estimate", "{d}/ref.png", "{d}/missing.png", "--ref-elevation", "30"], "does not exist"),
         (["estimate", "{d}/ref.png", "{d}/notes.txt", "--ref-elevation", "30"], "cannot read"),
-        (["estimate", "{d}/ref.png", "{d}/query.png"], "elevation of ref.png is unknown"),
+        (["estimate", "{d}/ref.png", "{d}/query.png", "elevation=given"], "elevation of ref.png is unknown"),
         (["estimate", "{d}/ref.png", "{d}/query.png", "--ref-elevation", "120"], "within \\[-90, 90\\]"),
         (["estimate", "{d}/ref.png", "{d}/query.png", "--ref-elevation", "30", "score.nope=3"], "unknown config key"),
         (["estimate", "{d}/ref.png", "{d}/query.png", "--ref-elevation", "30", "--bogus"], "unexpected argument"),
@@ -69,3 +69,14 @@ def test_errors_exit_2_with_a_message(pngs, capsys, args, message):
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("gen2sm: error:") and re.search(message, err)
+
+
+def test_estimate_without_an_elevation_estimates_it_and_says_what_it_assumed(pngs, capsys):
+    args = ["estimate", str(pngs / "ref.png"), str(pngs / "query.png"), *[a for a in FAST if a != "--quiet"],
+            "backbone.render_size=96", "elevation.repeats=1", "progress=false", "--json"]
+    assert main(args) == 0
+    err = capsys.readouterr()
+    out = json.loads(err.out)
+    assert "no reference elevation given: estimated by One-2-3-45" in err.err
+    assert "ref.png: mask from white background, K the image's metadata" in err.err
+    assert out["elevations"]["reference"]["method"] == "one2345" and -90.0 <= out["reference_elevation"] <= 90.0

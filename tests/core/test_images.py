@@ -890,3 +890,26 @@ def test_exif_orientation_is_applied(tmp_path):
     rgb, _, _, _ = read_image(tmp_path / "photo.jpg")
     assert rgb.shape[:2] == (40, 60)
     assert rgb[10, 30].max() < 60 and rgb[30, 30].min() > 200
+
+
+def test_a_photos_exif_focal_length_gives_its_intrinsics(tmp_path):
+    """Known answer: a 35 mm-equivalent 28 mm lens on a 400 x 300 photo has f = 28 / 43.2666 × 500 px."""
+    from PIL import Image
+
+    from gen2sm.images import exif_intrinsics
+
+    a = np.full((300, 400, 3), 255, np.uint8)
+    a[100:200, 150:260] = 90
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = 28
+    Image.fromarray(a).save(tmp_path / "phone.jpg", exif=exif.tobytes(), quality=95)
+    Image.fromarray(a).save(tmp_path / "plain.jpg", quality=95)
+    f = 28.0 / math.hypot(36.0, 24.0) * 500.0
+    v = load_view(tmp_path / "phone.jpg")
+    np.testing.assert_allclose(v.original["K"], [[f, 0, 200.0], [0, f, 150.0], [0, 0, 1]], atol=1e-9)
+    assert v.meta["K_from"] == "exif"
+    np.testing.assert_allclose(load_view(tmp_path / "plain.jpg").original["K"], default_K(400, 300), atol=1e-12)
+    given = np.array([[300.0, 0, 200], [0, 300.0, 150], [0, 0, 1]])
+    np.testing.assert_allclose(load_view(tmp_path / "phone.jpg", K=given).original["K"], given)  # an explicit K wins
+    with Image.open(tmp_path / "plain.jpg") as img:
+        assert exif_intrinsics(img, 400, 300) is None
