@@ -75,7 +75,7 @@ PAPER_PROTOCOL_TABLE: tuple[tuple[str, str, str, str, str, str], ...] = (
      "same (steps=75, step_spacing=ldm)", "50 steps of the scheduler, guidance 3, η 1", "50 steps cost less and divide 1000 (LDM and diffusers agree)"),
     ("elevation repeats", "—", "10 on GSO, 5 on NAVI, 8 on custom data", "same, by dataset kind", "4",
      "a cost choice: 4 × 4 generations per image instead of up to 40"),
-    ("elevation matcher", "LoFTR", "LoFTR indoor_ds_new, 480 px, both ends in the foreground", "SIFT, or LoFTR with a weights file",
+    ("elevation matcher", "— (One-2-3-45's predictor, which matches with LoFTR)", "LoFTR indoor_ds_new, 480 px, both ends in the foreground", "SIFT, or LoFTR with a weights file",
      "SIFT", "no weights to download; LoFTR with elevation.matcher=loftr elevation.matcher_weights=FILE"),
     ("elevation error", "—", "triangulate each view pair, reproject into the others (no cap)", "capped Sampson distance (departure)",
      "capped Sampson distance, translation fitted, the image itself matched too", "robust to a few wrong matches; cameras moved by the look-at warp"),
