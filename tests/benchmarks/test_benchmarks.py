@@ -136,3 +136,15 @@ def test_frontier_prints_rows_beside_baselines_resumes_and_joins_shards(tmp_path
     frontier.main([*args, "--out", str(tmp_path)])
     assert "errors" not in capsys.readouterr().out and (tmp_path / "table.md").read_text() == table
     assert frontier.pareto([(1.0, 0.5), (2.0, 0.4), (3.0, 0.9), (0.5, 0.1)]) == [3, 0, 2]
+
+
+def test_masks_benchmark_prints_iou_beside_the_centred_box(capsys, tmp_path):
+    pytest.importorskip("pyrender")
+    out_file = tmp_path / "masks.json"
+    summary = load("masks").main(["--objects", "2", "--size", "96", "--out", str(out_file)])
+    out = capsys.readouterr().out
+    assert "| noise | 2 |" in out and "centred box" in out and out_file.is_file()
+    for kind in ("noise", "stripes", "photo"):
+        s = summary[kind]
+        assert s["images"] == 2 and 0.0 <= s["mean_iou"] <= 1.0 and 0.0 < s["box_mean_iou"] < 1.0
+    assert summary["stripes"]["mean_iou"] > summary["stripes"]["box_mean_iou"]  # GrabCut beats no segmentation there
