@@ -314,7 +314,7 @@ def _elevation(args: argparse.Namespace) -> int:
     """``gen2sm elevation``: the elevation of one image, with ``elevation=one2345`` unless an override names another."""
     from gen2sm.images import load_view
 
-    if not any(o.split("=", 1)[0].lstrip("+~") == "elevation" for o in args.overrides):
+    if not _overrides_choose(args.overrides, "elevation"):
         args.overrides = ["elevation=one2345", *args.overrides]
     est = _estimator(args)
     if not est.elevation.estimates:
@@ -470,6 +470,11 @@ def _estimator(args: argparse.Namespace):
     return Gen2SM.from_config(args.config, overrides)
 
 
+def _overrides_choose(overrides: Sequence[str], group: str) -> bool:
+    """Whether the overrides choose (or add, or delete) the config group ``group``, e.g. ``elevation=one2345``."""
+    return any(o.split("=", 1)[0].lstrip("+~") == group for o in overrides)
+
+
 def _reference_view(args: argparse.Namespace) -> Any:
     """The reference image as a view (``None`` for a folder written by ``gen2sm prepare``)."""
     from gen2sm.images import load_view
@@ -489,7 +494,7 @@ def _assume(args: argparse.Namespace, ref_view: Any, query: Any) -> None:
     mask method and the source of its K are stated.
     """
     said = []
-    chosen = any(o.split("=", 1)[0].lstrip("+~") == "elevation" for o in args.overrides)
+    chosen = _overrides_choose(args.overrides, "elevation")
     if ref_view is not None and ref_view.elevation is None and not chosen:
         args.overrides = ["elevation=one2345", *args.overrides]
         said.append("no reference elevation given: estimated by One-2-3-45 (elevation=one2345; pass --ref-elevation DEG "

@@ -357,9 +357,8 @@ def exif_intrinsics(image: Image.Image, width: int, height: int) -> np.ndarray |
 
     Example:
         >>> img = Image.new("RGB", (40, 30))
-        >>> exif = Image.Exif()
-        >>> exif.get_ifd(0x8769)[0xA405] = 28
-        >>> round(float(exif_intrinsics(_with_exif(img, exif), 40, 30)[0, 0]), 3)  # 28 / 43.27 * 50
+        >>> img.getexif().get_ifd(0x8769)[0xA405] = 28
+        >>> round(float(exif_intrinsics(img, 40, 30)[0, 0]), 3)  # 28 / 43.27 * 50
         32.358
     """
     try:
@@ -372,18 +371,9 @@ def exif_intrinsics(image: Image.Image, width: int, height: int) -> np.ndarray |
         return None
     if not (math.isfinite(f35) and f35 > 0):
         return None
-    f = f35 / FULL_FRAME_DIAGONAL_MM * float(np.hypot(width, height))
-    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
-
-
-def _with_exif(image: Image.Image, exif: Image.Exif) -> Image.Image:
-    """``image`` as read back from a JPEG saved with ``exif`` (for the example above)."""
-    import io
-
-    buf = io.BytesIO()
-    image.save(buf, format="JPEG", exif=exif.tobytes())
-    buf.seek(0)
-    return Image.open(buf)
+    K = _default_K(width, height)  # f = the diagonal: f35 = 43.27 mm
+    K[0, 0] = K[1, 1] = K[0, 0] * f35 / FULL_FRAME_DIAGONAL_MM
+    return K
 
 
 def _default_K(width: int, height: int) -> np.ndarray:
@@ -624,22 +614,20 @@ def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_thr
     from gen2sm import masks
 
     h, w = rgb.shape[:2]
-    masker = None
-    if isinstance(mask, masks.Masker):
-        masker = mask
-    elif isinstance(mask, str) and mask == "auto":
-        masker = masks.build_masker("grabcut")
+    if isinstance(mask, masks.Masker) or (isinstance(mask, str) and mask == "auto"):
+        masker, label = masks.build_masker("grabcut" if isinstance(mask, str) else mask), name
+    elif mask is None and alpha is None and not masks.plain_background(rgb, white_threshold):
+        masker, label = masks.build_masker("grabcut"), f"{name} (no alpha, no white background: an automatic mask)"
+    else:
+        masker = None
     if masker is not None:
-        m, method = masker(rgb, name), masker.name
+        m, method = masker(rgb, label), masker.name
     elif mask is not None:
         m, method = _read_mask(mask, (h, w)), "given"
     elif alpha is not None:
         m, method = alpha > 125, "alpha"
-    elif masks.plain_background(rgb, white_threshold):
-        m, method = (rgb <= white_threshold).any(axis=-1), "white background"
     else:
-        masker = masks.build_masker("grabcut")
-        m, method = masker(rgb, f"{name} (no alpha, no white background: an automatic mask)"), masker.name
+        m, method = (rgb <= white_threshold).any(axis=-1), "white background"
     if not m.any():
         raise ValueError(
             f"no object found in {name}: the mask is empty; pass mask=, or an image whose "

@@ -293,7 +293,8 @@ def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, over
             raise ValueError(f"limit must be >= 1, got {limit}")
         pairs = pairs[: int(limit)]
     overrides = [str(o) for o in overrides]
-    cfg = compose(config, [*(chosen.overrides if chosen else ()), *overrides])
+    composed = [*(chosen.overrides if chosen else ()), *overrides]  # what every rank composes its estimator from
+    cfg = compose(config, composed)
     per_object = _needs_mesh(cfg)
     if per_object and any(p.source is None for p in pairs):
         raise ValueError("backbone.mesh is unset and the dataset does not name each object's mesh (\"object\" in poses.json); "
@@ -308,7 +309,6 @@ def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, over
         header["protocol"] = chosen.to_dict()
     for existing in (out, *_shards(parts)):
         _check_same(_read_lines(existing)[0], header, existing)
-    composed = [*(chosen.overrides if chosen else ()), *overrides]  # what every rank composes its estimator from
     return _Run(out, parts, pairs, config, composed, cfg, per_object, header, bool(known_elevations),
                 chosen.intrinsics if chosen else "own")
 
