@@ -47,6 +47,7 @@ import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from gen2sm.config import model_timestep_range  # noqa: E402
 from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
 from gen2sm.eval.synthetic import PairResult, run_pairs, viewpoint_change  # noqa: E402
 
@@ -56,6 +57,8 @@ CONFIGS: dict[str, tuple[str, list[str]]] = {
     "paper": ("paper", []),
     "light": ("light", []),
     "fast": ("fast", []),
+    "grid 6 views": ("fast", ["search=grid"]),
+    "grid_fast 6 views": ("fast", ["search=grid_fast"]),
     "grid M=1": ("paper", ["n_samples=1", "n_samples_refine=1", "search=grid"]),
     "halving 3-8 views": ("fast", ["n_views=64", "search=halving"]),
     "halving 1 basin": ("fast", ["n_views=64", "search=halving", "search.strategies.halving.basins=1"]),
@@ -76,7 +79,8 @@ def track_overrides(track: str, strength: float, resolution: int, render_size: i
         return ["backbone=oracle", f"backbone.degradation={strength:g}", f"backbone.resolution={resolution}",
                 f"backbone.render_size={render_size}", "backbone.latent_scale=0.05"]
     if track == "shipped":
-        return ["backbone=shipped", "timestep_range=${gen2sm.model_timestep_range:${oc.select:backbone.path,null}}"]
+        lo, hi = model_timestep_range(None)  # the shipped weights' declared score timestep range
+        return ["backbone=shipped", f"timestep_range=[{lo},{hi}]"]
     raise ValueError(f"unknown track {track!r}; known: oracle, shipped")
 
 
@@ -192,8 +196,13 @@ def plot(out: Path, runs: dict[str, list[PairResult]], summary, title: str) -> P
         xs = [s["rows_per_query"] for s in stats]
         ys = [100 * s[metric] if metric == "acc15" else s[metric] for s in stats]
         ax.scatter(xs, ys, c=["tab:red" if n in ("paper", "light", "fast") else "tab:blue" for n in names], zorder=3)
-        for x, y, n in zip(xs, ys, names):
-            ax.annotate(n, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        placed: list[tuple[float, float]] = []
+        span = (max(ys) - min(ys)) or 1.0
+        for x, y, n in sorted(zip(xs, ys, names)):
+            # a label near an earlier one (within 15% in rows and 4% of the range) goes below its point
+            near = sum(abs(math.log(x / px)) < 0.15 and abs(y - py) < 0.04 * span for px, py in placed)
+            ax.annotate(n, (x, y), textcoords="offset points", xytext=(4, 4 - 11 * near), fontsize=8)
+            placed.append((x, y))
         front = pareto([(x, sign * y) for x, y in zip(xs, ys)])
         ax.plot([xs[i] for i in front], [ys[i] for i in front], "k--", lw=0.8, zorder=2, label="Pareto front")
         if metric == "acc15" and stats:

@@ -259,6 +259,9 @@ def _eval_parser(sub: Any) -> None:
                     "results header (default: gen2sm's evaluation)")
     ev.add_argument("--loftr-weights", default=None, metavar="FILE",
                     help="with --protocol: One-2-3-45's LoFTR weights (indoor_ds_new.ckpt) for the elevation matcher (default SIFT)")
+    ev.add_argument("--method", default=None, metavar="NAME",
+                    help="run an initializer alone as the estimator (a baseline: essential, vggt; its settings as "
+                    "initializer.KEY=VALUE): no diffusion model; refused pairs count as misses (default: Gen2SM)")
     ev.add_argument("--limit", type=int, default=None, help="only the first N pairs")
     ev.add_argument("--name", default=None, help="row name in reports (default: the results file's stem)")
     ev.add_argument("--accelerator", default="cpu", help="Lightning Fabric accelerator: cpu, gpu, auto (default cpu)")
@@ -336,7 +339,7 @@ def _eval(args: argparse.Namespace) -> int:
         args.dataset, args.out, args.config, args.overrides, kind=args.kind, max_pairs=args.max_pairs, seed=args.seed,
         include_self=not args.no_self, known_elevations=not args.unknown_elevations, limit=args.limit, name=args.name,
         accelerator=args.accelerator, devices=devices, num_nodes=args.num_nodes, strategy=args.strategy,
-        progress=not args.quiet, protocol=args.protocol, loftr_weights=args.loftr_weights,
+        progress=not args.quiet, protocol=args.protocol, loftr_weights=args.loftr_weights, method=args.method,
     )
     if int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0:
         from gen2sm.eval.metrics import pose_metrics
@@ -344,8 +347,10 @@ def _eval(args: argparse.Namespace) -> int:
 
         _, rows = read_results(out)
         m = pose_metrics([r["rotation_error"] for r in rows], [r["object"] for r in rows])
-        print(f"{len(rows)} pairs in {out}: acc@15 {m['acc15']:.1%}, acc@30 {m['acc30']:.1%} (per object), median {m['median']:.1f}°; "
-              f"tables: gen2sm report {out}")
+        refused = sum(1 for r in rows if r.get("refused") is not None)
+        note = f" ({refused} refused, counted as misses)" if refused else ""
+        print(f"{len(rows)} pairs in {out}{note}: acc@15 {m['acc15']:.1%}, acc@30 {m['acc30']:.1%} (per object), "
+              f"median {m['median']:.1f}°; tables: gen2sm report {out}")
     return 0
 
 

@@ -12,6 +12,7 @@ only an editable one) carries them. Layout (:func:`available` lists a group's op
     search/stage/*.yaml  stages that several searches include (sgd.yaml)
     elevation/*.yaml     given (default), one2345
     roll/*.yaml          none (default), grid
+    initializer/*.yaml   none (default), essential, vggt: starting viewpoints proposed to the search
     preset/*.yaml        paper, light, fast, demo (``Gen2SM.from_config(NAME)``)
 
 **One default per setting.** ``compose(None)`` is the primary config with no preset: the groups'
@@ -37,7 +38,7 @@ A generator other than ``backbone`` composed with a score that uses none (``one_
 ``generate_match``) is refused too: it would be silently ignored.
 
 Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the nodes
-``backbone``, ``score`` (with the ``generator`` it names), ``search``, ``elevation`` and ``roll`` are instantiated, by
+``backbone``, ``score`` (with the ``generator`` it names), ``search``, ``elevation``, ``roll`` and ``initializer`` are instantiated, by
 :meth:`gen2sm.Gen2SM.from_config`, and each result must implement its interface. A plugin is any importable class named by ``_target_``
 (e.g. ``score._target_=my_pkg.MyScore``).
 """

@@ -50,6 +50,7 @@ from gen2sm.backbones.base import NovelViewBackbone
 from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
 from gen2sm.elevation.given import GivenElevation
 from gen2sm.images import View, load_view
+from gen2sm.initializers.base import Initializer, InitializerRefused
 from gen2sm.scores.base import Score
 from gen2sm.scores.state import ReferenceState
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchStrategy
@@ -87,6 +88,11 @@ class PoseEstimate:
             ``load_view(..., roll=-roll)``); 0 unless the roll search is on (:mod:`gen2sm.search.roll`).
         licenses: the licences of the models used, ``{"backbone": ..., "generator": ...}``
             (:meth:`Gen2SM.licenses`; several weights are non-commercial).
+        initializer: what the initializer proposed, ``{"name", "proposals": [{elevation, azimuth,
+            roll, confidence}], "refused": reason | None, "skipped_grid": bool}``; ``None`` without one.
+        refused: why no pose was estimated (an initializer run alone that refused the pair:
+            :class:`gen2sm.initializers.InitializerEstimator`); then the elevation, azimuth and
+            rotation are NaN. ``None`` for every estimate that has a pose.
     """
 
     elevation: float
@@ -103,9 +109,15 @@ class PoseEstimate:
     search_loss: float | None = None
     roll: float = 0.0
     licenses: dict = dataclasses.field(default_factory=dict)
+    initializer: dict | None = None
+    refused: str | None = None
 
     def to_dict(self, trace: bool = False) -> dict[str, Any]:
         """JSON-serialisable form (the trace only if asked)."""
+        if self.refused is not None:  # no pose: null (valid JSON) where the numbers are NaN
+            return {"elevation": None, "azimuth": None, "rotation": None, "score": None, "search_loss": None,
+                    "reference_elevation": self.reference_elevation, "rows": self.rows, "seconds": self.seconds, "evaluations": 0,
+                    "refused": self.refused, "licenses": dict(self.licenses), "initializer": self.initializer}
         out = {
             "elevation": self.elevation,
             "azimuth": self.azimuth,
@@ -121,6 +133,7 @@ class PoseEstimate:
             "elevations": self.elevations,
             "roll": self.roll,
             "licenses": dict(self.licenses),
+            "initializer": self.initializer,
         }
         if trace:
             out["trace"] = [e.to_dict() for e in self.trace]
@@ -147,6 +160,10 @@ class Gen2SM:
         score_at_pose: score the returned pose on every term (:attr:`PoseEstimate.score`): one
             candidate's full rows (``2 N M`` for the two-side score: 256 of the paper preset's ~9000
             per query, but 128 of the fast preset's ~450). ``False``: ``score`` is ``nan``.
+        initializer: proposes starting viewpoints before the search (:mod:`gen2sm.initializers`,
+            config group ``initializer``), which the search's first strategy evaluates beside its
+            own candidates (:attr:`gen2sm.search.Candidate.proposals`); a refusal is recorded in
+            :attr:`PoseEstimate.initializer` and the search runs as without it. ``None``: none.
     """
 
     def __init__(
@@ -161,6 +178,7 @@ class Gen2SM:
         upright: str = "image",
         roll: RollSearch | None = None,
         score_at_pose: bool = True,
+        initializer: Initializer | None = None,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
             raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
@@ -184,6 +202,15 @@ class Gen2SM:
         self.progress, self.config, self.elevation = bool(progress), config, elevation
         self.upright, self.roll = upright, roll
         self.score_at_pose = bool(score_at_pose)
+        if initializer is not None:
+            if not isinstance(initializer, Initializer):
+                raise ValueError(f"initializer must be an Initializer or None, got {type(initializer).__name__}")
+            if not search.accepts_proposals:
+                raise ValueError(
+                    f"the search {type(search).__name__} does not evaluate an initializer's proposals (its first strategy must, "
+                    "e.g. the grid: search=grid, grid_fast, grid_sgd or grid_trust); choose such a search or initializer=none"
+                )
+        self.initializer = initializer
         self.communicator: Any = None  # set by shard(): the ranks the search's candidates are split over
 
     @classmethod
@@ -214,11 +241,12 @@ class Gen2SM:
         search = instantiate_node(cfg, "search", SearchStrategy)
         elevation = instantiate_node(cfg, "elevation", ElevationEstimator) if cfg.get("elevation") is not None else None
         roll = instantiate_node(cfg, "roll", RollSearch) if cfg.get("roll") else None
+        initializer = instantiate_node(cfg, "initializer", Initializer) if cfg.get("initializer") else None
         default = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items()}  # a config may omit a knob
         lo, hi = cfg.get("bounds", {}).get("elevation", default["bounds"].elevation)
         return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", default["progress"])), cfg,
                    elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll,
-                   score_at_pose=bool(cfg.get("score_at_pose", default["score_at_pose"])))
+                   score_at_pose=bool(cfg.get("score_at_pose", default["score_at_pose"])), initializer=initializer)
 
     def shard(self, communicator: Any) -> Gen2SM:
         """Split the candidate evaluations of every :meth:`estimate` over the ranks of ``communicator``.
@@ -346,13 +374,14 @@ class Gen2SM:
         start = time.perf_counter()
         found = self._elevation_of(query, "query")
         initial = None if found is None else float(found.elevation)
+        init, proposed = self._proposals(state, query, initial)
         if self.roll is None:
             objective = self._sharded(self.score.objective(self.backbone, state, query))
-            result = self.search.run(objective, Candidate(initial, 0.0), self.bounds, progress=self.progress)
+            result = self.search.run(objective, init, self.bounds, progress=self.progress)
             deroll = 0.0
         else:
             result = self.roll.run(lambda rho: self._sharded(self.score.objective(self.backbone, state, query.rolled(rho))),
-                                   self.search, Candidate(initial, 0.0), self.bounds, progress=self.progress)
+                                   self.search, init, self.bounds, progress=self.progress)
             deroll = result.roll
             query = query.rolled(deroll)
             objective = self._sharded(self.score.objective(self.backbone, state, query))
@@ -383,7 +412,23 @@ class Gen2SM:
             search_loss=result.loss,
             roll=-deroll if deroll else 0.0,
             licenses=self.licenses(),
+            initializer=None if proposed is None else {**proposed, "skipped_grid": any(e.stage == "grid:proposal" for e in result.trace)},
         )
+
+    def _proposals(self, state: ReferenceState, query: View, initial: float | None) -> tuple[Candidate, dict | None]:
+        """The search's start: ``Candidate(initial, 0)`` with the initializer's proposals, and what it proposed
+        (``None`` without an initializer; a refusal is recorded and the search runs as without one)."""
+        if self.initializer is None:
+            return Candidate(initial, 0.0), None
+        try:
+            proposals = self.initializer.propose(state.reference, query, state.elevation)
+            refused = None
+        except InitializerRefused as exc:
+            proposals, refused = [], str(exc)
+        record = {"name": self.initializer.name, "refused": refused,
+                  "proposals": [{"elevation": p.elevation, "azimuth": p.azimuth, "roll": p.roll, "confidence": p.confidence}
+                                for p in proposals]}
+        return Candidate(initial, 0.0, proposals=tuple((p.elevation, p.azimuth, p.confidence) for p in proposals)), record
 
     def estimate_many(
         self, reference: ReferenceState | View | str | os.PathLike, queries: Iterable[View | Any]

@@ -12,7 +12,9 @@ last line (a run killed mid-write) is skipped with a warning, as ``gen2sm eval``
 file's stem):
 
 * ``table1.md`` / ``table1.csv`` — Table 1's layout: acc@15 and acc@30 per object then averaged over
-  objects, with acc@5, acc@10, the median and the pair count (:func:`gen2sm.eval.metrics.pose_metrics`);
+  objects, with acc@5, acc@10, the median and the pair count (:func:`gen2sm.eval.metrics.pose_metrics`),
+  the pairs refused (``"refused"`` rows: no pose, counted as misses), and the mean denoiser rows and
+  seconds per pair (the estimate's ``rows`` and ``seconds``; "–" where the rows do not record them);
 * ``table2.md`` / ``table2.csv`` — Table 2's layout: acc@15/acc@30 over all pairs and on δ ≥ 120° and
   δ ≥ 150°, where δ is the angle of the relative rotation (``delta="rotation"``, the default, the
   pairs' ``viewpoint_change``) or the angle between the two cameras' optical axes
@@ -83,9 +85,20 @@ def _metrics(pairs: list[dict[str, Any]], delta: str = "rotation") -> dict[str, 
     field = DELTAS[delta][0]
     changes = [r.get(field) for r in pairs]
     elev = [r.get("elevation_error") for r in pairs]
-    return pose_metrics([r["rotation_error"] for r in pairs], [r["object"] for r in pairs],
-                        changes if all(c is not None for c in changes) else None,
-                        elev if any(e is not None for e in elev) else None)
+    m = pose_metrics([r["rotation_error"] for r in pairs], [r["object"] for r in pairs],
+                     changes if all(c is not None for c in changes) else None,
+                     elev if any(e is not None for e in elev) else None)
+    # the cost per pair where the rows record it (the estimate's denoiser rows and seconds), and the refusals
+    rows = [r["estimate"]["rows"] for r in pairs if isinstance(r.get("estimate"), dict) and r["estimate"].get("rows") is not None]
+    secs = [r["estimate"]["seconds"] for r in pairs if isinstance(r.get("estimate"), dict) and r["estimate"].get("seconds") is not None]
+    m["rows_per_pair"] = sum(rows) / len(rows) if rows else None
+    m["seconds_per_pair"] = sum(secs) / len(secs) if secs else None
+    m["refused"] = sum(1 for r in pairs if r.get("refused") is not None)
+    return m
+
+
+def _num(x: float | None, fmt: str) -> str:
+    return "–" if x is None else format(x, fmt)
 
 
 def _pct(x: float | None) -> str:
@@ -131,8 +144,11 @@ def write_report(results: Sequence[str | Path], out: str | Path, delta: str = "r
             name += "'"
         runs[name] = (header, pairs, _metrics(pairs, delta))
     t1 = [[name, str(m["objects"]), str(m["pairs"]), _pct(m["acc15"]), _pct(m["acc30"]), _pct(m["acc5"]), _pct(m["acc10"]),
-           f"{m['median']:.1f}"] for name, (_, _, m) in runs.items()]
-    _write_table(out / "table1", ["method", "objects", "pairs", "acc@15 (%)", "acc@30 (%)", "acc@5 (%)", "acc@10 (%)", "median (°)"], t1)
+           f"{m['median']:.1f}", str(m["refused"]), _num(m["rows_per_pair"], ".0f"), _num(m["seconds_per_pair"], ".2f")]
+          for name, (_, _, m) in runs.items()]
+    _write_table(out / "table1", ["method", "objects", "pairs", "acc@15 (%)", "acc@30 (%)", "acc@5 (%)", "acc@10 (%)", "median (°)",
+                                  "refused", "rows/pair", "s/pair"], t1,
+                 note="A refused pair (no pose: the geometry not determined) counts as a miss at every threshold.")
     t2 = []
     for name, (_, _, m) in runs.items():
         hard = m.get("change_at_least", {})
@@ -272,7 +288,12 @@ def _worst(out: Path, pairs: list[dict], k: int = 6) -> None:
             ax.set_yticks([])
         row[0].set_ylabel(f"{r['object']}", fontsize=7)
         est = r.get("estimate") or {}
-        detail = f" → est. {est.get('elevation', float('nan')):.0f}°/{est.get('azimuth', float('nan')):.0f}°" if est else ""
+        if r.get("refused") is not None:
+            detail = " (refused: no pose)"
+        elif est and est.get("elevation") is not None and est.get("azimuth") is not None:
+            detail = f" → est. {est['elevation']:.0f}°/{est['azimuth']:.0f}°"
+        else:
+            detail = ""
         row[1].set_title(f"error {r['rotation_error']:.1f}°{detail}", fontsize=7)
     axes[0][0].set_title("reference", fontsize=8)
     fig.tight_layout()

@@ -33,6 +33,12 @@ come before the user's), the query is loaded with the reference's intrinsics; th
 (``settings["protocol"]`` and ``protocol``), so a resume with another protocol, or none, is refused.
 Without ``--protocol`` the settings are what they always were.
 
+**Baselines** (``--method NAME``, an ``initializer`` option such as ``essential`` or ``vggt``): the
+initializer runs alone as the estimator over the same pairs and writes the same rows
+(:class:`gen2sm.initializers.InitializerEstimator`), with no diffusion backbone built; a pair it
+refuses (the geometry not determined) is written with ``"refused"`` (the reason) and
+:data:`REFUSED_ERROR`, a miss, never skipped. The header records ``settings["method"]``.
+
 Each pair row records both readings of the viewpoint change: ``viewpoint_change`` (the angle of the
 relative rotation) and ``viewpoint_change_camera`` (the angle between the optical axes).
 
@@ -59,9 +65,14 @@ import numpy as np
 from gen2sm.data.pose_pairs import PosePair
 from gen2sm.eval.results import read_result_lines
 
-__all__ = ["RESULTS_VERSION", "pair_key", "read_pairs", "results_header", "run_eval"]
+__all__ = ["REFUSED_ERROR", "RESULTS_VERSION", "pair_key", "read_pairs", "results_header", "run_eval"]
 
 RESULTS_VERSION = 1
+
+
+#: the rotation error written for a pair whose estimator refused it (no pose): the largest possible, a
+#: miss at every threshold, so a refusal is never skipped
+REFUSED_ERROR = 180.0
 
 
 def pair_key(row: dict[str, Any] | PosePair) -> tuple[str, int, int]:
@@ -162,7 +173,9 @@ def _append(handle: Any, row: dict[str, Any]) -> None:
 def _pair_row(pair: PosePair, ref_view: Any, query_view: Any, pose: Any, rank: int) -> dict[str, Any]:
     from gen2sm import geometry
 
-    error = float(geometry.rotation_error(pose.rotation, np.asarray(pair.rotation)))
+    refused = getattr(pose, "refused", None)
+    # a refused pair has no pose: the largest error, a miss at every threshold (never skipped)
+    error = REFUSED_ERROR if refused is not None else float(geometry.rotation_error(pose.rotation, np.asarray(pair.rotation)))
     row: dict[str, Any] = {
         "kind": "pair", "object": pair.object, "reference_index": pair.reference_index, "query_index": pair.query_index,
         "reference": str(pair.reference), "query": str(pair.query), "viewpoint_change": pair.viewpoint_change,
@@ -170,6 +183,9 @@ def _pair_row(pair: PosePair, ref_view: Any, query_view: Any, pose: Any, rank: i
         "rotation_error": error, "elevation_error": None, "reference_elevation_error": None,
         "estimate": pose.to_dict(), "rank": rank,
     }
+    if refused is not None:
+        row["refused"] = refused
+        return row
     q_truth = (query_view.meta.get("looked_at_viewpoint") or {}).get("elevation") if pair.query_elevation is not None else None
     r_truth = (ref_view.meta.get("looked_at_viewpoint") or {}).get("elevation") if pair.reference_elevation is not None else None
     if q_truth is not None:
@@ -208,6 +224,7 @@ def run_eval(
     progress: bool = True,
     protocol: str | None = None,
     loftr_weights: str | os.PathLike | None = None,
+    method: str | None = None,
 ) -> Path:
     """Evaluate on a dataset and write (or complete) the results file ``out`` (module docstring).
 
@@ -229,6 +246,11 @@ def run_eval(
             overrides come before ``overrides`` (which win). Recorded in the header
             (``settings["protocol"]`` and ``protocol``) and checked on resume.
         loftr_weights: with ``protocol``, a LoFTR weights file for the elevation matcher (else SIFT).
+        method: ``None`` (the configured :class:`gen2sm.Gen2SM`) or an ``initializer`` config option
+            (``"essential"``, ``"vggt"``, ...) run alone as the estimator
+            (:class:`gen2sm.initializers.InitializerEstimator`): no diffusion backbone is built, the
+            option's settings come from ``initializer.*`` overrides; a refused pair is written with
+            its ``refused`` reason and the error :data:`REFUSED_ERROR` (a miss). Recorded in the header.
 
     Returns:
         ``out``.
@@ -240,7 +262,8 @@ def run_eval(
     if out.suffix != ".jsonl":
         raise ValueError(f"the results file must end in .jsonl, got {out}")
     run = _plan(dataset, out, config, overrides, kind=kind, max_pairs=max_pairs, seed=seed, include_self=include_self,
-                known_elevations=known_elevations, limit=limit, name=name, protocol=protocol, loftr_weights=loftr_weights)
+                known_elevations=known_elevations, limit=limit, name=name, protocol=protocol, loftr_weights=loftr_weights,
+                method=method)
     known_elevations = run.known_elevations
     fabric = _launch(accelerator, devices, num_nodes, strategy)
     rank, world = fabric.global_rank, fabric.world_size
@@ -270,13 +293,22 @@ class _Run:
     header: dict[str, Any]  # the header line, without the model identity
     known_elevations: bool = True  # the views get their ground-truth elevations
     intrinsics: str = "own"  # "reference": the query is loaded with the reference's K (the paper protocol)
+    method: str | None = None  # an initializer run alone (``--method``), else None: the configured Gen2SM
 
 
 def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, overrides: Sequence[str], *, kind: str,
           max_pairs: int, seed: int, include_self: bool, known_elevations: bool, limit: int | None, name: str | None,
-          protocol: str | None = None, loftr_weights: str | os.PathLike | None = None) -> _Run:
+          protocol: str | None = None, loftr_weights: str | os.PathLike | None = None, method: str | None = None) -> _Run:
     """Read the pairs, compose the estimator's configuration and check it against earlier results of ``out``."""
-    from gen2sm.config import compose
+    from gen2sm.config import available, compose
+
+    if method is not None:
+        methods = [m for m in available("initializer") if m != "none"]
+        if method not in methods:
+            raise ValueError(f"--method must be an initializer run alone, one of {', '.join(methods)}; got {method!r} "
+                             "(without --method the configured Gen2SM is evaluated)")
+        if protocol is not None:
+            raise ValueError("--method runs an initializer alone; --protocol is for the Gen2SM estimator (drop one of them)")
 
     chosen = None
     if protocol is not None:
@@ -294,8 +326,10 @@ def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, over
         pairs = pairs[: int(limit)]
     overrides = [str(o) for o in overrides]
     composed = [*(chosen.overrides if chosen else ()), *overrides]  # what every rank composes its estimator from
+    if method is not None:
+        composed = [f"initializer={method}", *composed]
     cfg = compose(config, composed)
-    per_object = _needs_mesh(cfg)
+    per_object = method is None and _needs_mesh(cfg)
     if per_object and any(p.source is None for p in pairs):
         raise ValueError("backbone.mesh is unset and the dataset does not name each object's mesh (\"object\" in poses.json); "
                          "set backbone.mesh=... or evaluate a dataset written by render_folder_dataset")
@@ -303,6 +337,8 @@ def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, over
                 "include_self": bool(include_self), "known_elevations": bool(known_elevations), "limit": limit}
     if chosen is not None:  # only then: the settings of results made without a protocol stay as they were
         settings["protocol"] = chosen.name
+    if method is not None:  # likewise
+        settings["method"] = method
     parts = out.parent / (out.name + ".parts")
     header = results_header(cfg, settings, str(Path(dataset).resolve()), name or out.stem, {})
     if chosen is not None:
@@ -310,7 +346,7 @@ def _plan(dataset: str | os.PathLike, out: Path, config: str | os.PathLike, over
     for existing in (out, *_shards(parts)):
         _check_same(_read_lines(existing)[0], header, existing)
     return _Run(out, parts, pairs, config, composed, cfg, per_object, header, bool(known_elevations),
-                chosen.intrinsics if chosen else "own")
+                chosen.intrinsics if chosen else "own", method)
 
 
 def _shards(parts: Path) -> list[Path]:
@@ -347,9 +383,16 @@ def _estimators(run: _Run) -> Callable[[str | None], Any]:
     """The estimator of an object's pairs (one per object for the oracle without a mesh, else one), one in memory at a time."""
     from gen2sm.estimator import Gen2SM
 
-    cache: dict[str | None, Gen2SM] = {}
+    cache: dict[str | None, Any] = {}
 
-    def estimator(source: str | None) -> Gen2SM:
+    def estimator(source: str | None) -> Any:
+        if run.method is not None:  # the initializer alone: no backbone
+            if None not in cache:
+                from gen2sm.config import instantiate_node
+                from gen2sm.initializers import Initializer, InitializerEstimator
+
+                cache[None] = InitializerEstimator(instantiate_node(run.cfg, "initializer", Initializer), run.cfg)
+            return cache[None]
         key = source if run.per_object else None
         if key not in cache:
             cache.clear()  # one backbone in memory at a time
@@ -392,6 +435,8 @@ def _evaluate(run: _Run, todo: list[list[PosePair]], shard: Path, known_elevatio
 
 def _model_identity(run: _Run, todo: list[list[PosePair]], estimator: Callable[[str | None], Any]) -> dict[str, Any]:
     """The header's ``model``: the backbone's identity, or the oracle's target and "per object" (none when nothing is left)."""
+    if run.method is not None:
+        return estimator(None).identity()
     if run.per_object:
         return {"backbone": str(run.cfg.backbone.get("_target_")), "mesh": "per object, from the dataset"}
     return estimator(todo[0][0].source).backbone.identity() if todo else {}

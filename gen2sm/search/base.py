@@ -177,11 +177,22 @@ class Candidate:
     #: other promising ``(elevation, azimuth)`` viewpoints a previous stage found, best first (e.g.
     #: a near-symmetric object's second basin), which a refinement may also start from
     alternatives: tuple[tuple[float, float], ...] = ()
+    #: ``(elevation, azimuth, confidence)`` viewpoints an initializer proposed (degrees; confidence in
+    #: [0, 1]), best first, which a strategy that :attr:`~SearchStrategy.accepts_proposals` also
+    #: evaluates (e.g. the grid adds them to its coarse candidates, :class:`gen2sm.initializers.Initializer`)
+    proposals: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         check_finite([self.azimuth, self.d_radius], "candidate")
         if self.elevation is not None:
             check_elevation(self.elevation, "candidate elevation")
+        for p in self.proposals:
+            if len(p) != 3:
+                raise ValueError(f"a proposal is (elevation, azimuth, confidence), got {p!r}")
+            check_finite(list(p), "proposal")
+            check_elevation(p[0], "proposal elevation")
+            if not 0.0 <= float(p[2]) <= 1.0:
+                raise ValueError(f"a proposal's confidence must be in [0, 1], got {p[2]}")
 
     def require_elevation(self, strategy: str) -> float:
         """The elevation, raising if it is unknown."""
@@ -241,6 +252,9 @@ class SearchStrategy(ABC):
     #: whether the strategy calls ``value_and_grad`` (a score without pose gradients cannot run it;
     #: :attr:`gen2sm.scores.base.Score.differentiable`)
     uses_gradient: bool = False
+    #: whether the strategy evaluates an initializer's :attr:`Candidate.proposals` (a strategy that
+    #: does not would ignore them: :class:`gen2sm.Gen2SM` refuses an initializer before it)
+    accepts_proposals: bool = False
 
     @abstractmethod
     def run(self, objective: SearchObjective, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:

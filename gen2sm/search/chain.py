@@ -37,6 +37,11 @@ class Chain(SearchStrategy):
         """Whether any member calls ``value_and_grad``."""
         return any(s.uses_gradient for s in self.strategies)
 
+    @property
+    def accepts_proposals(self) -> bool:  # type: ignore[override]
+        """Whether the first member evaluates an initializer's proposals (the later ones start from its result)."""
+        return self.strategies[0].accepts_proposals
+
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         trace, rows, result = [], 0, None
         current = init

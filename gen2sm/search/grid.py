@@ -17,6 +17,13 @@ The paper's variant (``schedule="paper"``) uses ``± {10, 20}`` in the final ele
 unknown elevation scanned at ``{-60, -30, 0, 30, 60}``), for views from below. Every
 round's new candidates are evaluated in **one** objective call; repeated candidates are read from a
 cache. Every field can also be set directly.
+
+**Proposals** (:attr:`gen2sm.search.Candidate.proposals`, from an initializer such as
+:class:`gen2sm.initializers.EssentialInitializer`): each is evaluated in the coarse round beside the
+grid, and its elevation joins the coarse elevations, so the azimuth rounds run around it when it
+beats the grid. With ``skip_when_confident=c`` and the first proposal's confidence ``>= c``, the
+coarse round is skipped: the azimuth rounds and the final elevation round start from that
+proposal (the coarse grid's rows saved). Proposals outside the elevation bounds are dropped.
 """
 
 from __future__ import annotations
@@ -122,9 +129,13 @@ class GridSearch(SearchStrategy):
             within ``separation / 2`` of it), so each alternative reaches a refinement as precise
             as the chosen one; the best of all basins is the result. Costs ``(keep - 1) × (4 ×
             rounds + 2)`` candidates. Official: ``False``.
+        skip_when_confident: a confidence in [0, 1]: when the first proposal's reaches it, the
+            coarse round is skipped and the rounds start from it (module docstring); ``None``
+            (default): proposals are only added to the coarse round.
     """
 
     purpose = "search"
+    accepts_proposals = True
 
     def __init__(
         self,
@@ -140,7 +151,11 @@ class GridSearch(SearchStrategy):
         keep: int = 1,
         separation: float = 60.0,
         refine_alternatives: bool = False,
+        skip_when_confident: float | None = None,
     ) -> None:
+        if skip_when_confident is not None and not 0.0 <= float(skip_when_confident) <= 1.0:
+            raise ValueError(f"skip_when_confident must be a confidence in [0, 1] or None, got {skip_when_confident}")
+        self.skip_when_confident = None if skip_when_confident is None else float(skip_when_confident)
         if schedule not in SCHEDULES:
             raise ValueError(f"schedule must be one of {sorted(SCHEDULES)}, got {schedule!r}")
         d = SCHEDULES[schedule]
@@ -196,11 +211,19 @@ class GridSearch(SearchStrategy):
         n_az = max(1, int(round(360.0 / self.azimuth_step)))
         azimuths = [i * self.azimuth_step for i in range(n_az)]
 
+        lo_b, hi_b = bounds.elevation
+        proposals = [(float(p[0]), float(p[1]) % 360.0, float(p[2])) for p in init.proposals if lo_b <= p[0] <= hi_b]
+        skip = bool(proposals) and self.skip_when_confident is not None and proposals[0][2] >= self.skip_when_confident
         n_rounds = 1 + len(self.azimuth_rounds) + (1 if self.final_elevation_offsets else 0)
         bar = tqdm(total=n_rounds, desc="grid search", disable=not progress, leave=False)
-        evaluate([(e, a) for e in elevations for a in azimuths], "grid:coarse")
+        if skip:  # start from the confident proposal: no coarse grid
+            evaluate([proposals[0][:2]], "grid:proposal")
+            elevations = [_key(*proposals[0][:2])[0]]
+        else:
+            evaluate([(e, a) for e in elevations for a in azimuths] + [p[:2] for p in proposals], "grid:coarse")
+            elevations = [round(float(e), 6) for e in elevations]
+            elevations += [e for e in dict.fromkeys(_key(*p[:2])[0] for p in proposals) if e not in elevations]
         bar.update()
-        elevations = [round(float(e), 6) for e in elevations]
         # Official: refine the azimuth at the best coarse elevation only; "all": at every coarse
         # elevation (each round batched over the elevations), then choose the elevation.
         refined = elevations if self.refine_all_elevations else [min(elevations, key=lambda e: best_at(e)[1])]

@@ -1,8 +1,10 @@
 """The benchmark scripts run (tiny sizes) and print their figures."""
 
 import importlib.util
+import json
 import os
 
+import numpy as np
 import pytest
 
 HERE = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks")
@@ -148,3 +150,25 @@ def test_masks_benchmark_prints_iou_beside_the_centred_box(capsys, tmp_path):
         s = summary[kind]
         assert s["images"] == 2 and 0.0 <= s["mean_iou"] <= 1.0 and 0.0 < s["box_mean_iou"] < 1.0
     assert summary["stripes"]["mean_iou"] > summary["stripes"]["box_mean_iou"]  # GrabCut beats no segmentation there
+
+
+def test_photos_benchmark_puts_masks_and_baselines_side_by_side_and_resumes(capsys, tmp_path):
+    pytest.importorskip("pyrender")
+    photos = load("photos")
+    args = ["--objects", "1", "--queries", "2", "--size", "128", "--threads", "1", "--out", str(tmp_path), "n_views=2",
+            "search.strategies.trust.iterations=1"]
+    results = photos.main(args)
+    out = capsys.readouterr().out
+    for row in (*photos.ROWS, "random azimuth", "no change"):
+        assert f"| {row} | 2 |" in out and results[row]["all"]["pairs"] == 2
+    assert results["essential"]["all"]["rows"] == 0 and results["two-side, true mask"]["all"]["rows"] > 0
+    assert all(results[r]["noise"]["pairs"] == 2 for r in photos.ROWS)  # the first object's background kind
+    # "no change" errs by the viewpoint change; a rerun computes nothing and gives the same table
+    pairs = json.loads((tmp_path / "results.json").read_text())["pairs"]["essential"]
+    assert results["no change"]["all"]["median"] == pytest.approx(float(np.median([p["viewpoint_change"] for p in pairs])))
+    table = (tmp_path / "table.md").read_text()
+    photos.main(args)
+    assert "procedural:950000 (" not in capsys.readouterr().out and (tmp_path / "table.md").read_text() == table
+    # the pairs are fixed by the seed: one query per band, in order
+    made = photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)
+    assert [k for _, k in made] == ["noise"] * 3 and made == photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)

@@ -166,8 +166,11 @@ def test_presets_light_and_fast_compose():
     halving, trust = instantiate_node(compose("light", ["backbone=tiny_random"]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and halving.rungs == (4, 8, 16) and isinstance(trust, TrustRegionRefine)
     fast = compose("fast", ["backbone=tiny_random"])
-    (grid,) = instantiate_node(fast, "search", SearchStrategy).strategies
-    assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == () and fast.n_views == 6 and fast.n_samples == 1
+    grid, trust = instantiate_node(fast, "search", SearchStrategy).strategies
+    assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == (-15.0, 15.0) and fast.n_views == 6 and fast.n_samples == 1
+    assert isinstance(trust, TrustRegionRefine) and trust.iterations == 6 and trust.starts == 1 and trust.term_stride == 2
+    (grid,) = instantiate_node(compose("fast", ["search=grid_fast"]), "search", SearchStrategy).strategies
+    assert grid.final_elevation_offsets == ()  # the fast preset before its final elevation round
     (halving,) = instantiate_node(compose("fast", ["search=halving"]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and halving.decide_terms == 20
 

@@ -1,0 +1,1 @@
+# No initializer (the default): the search starts from its own grid.
