@@ -14,7 +14,7 @@ before any result. Rows, each on the same pairs:
 * ``two-side, auto mask`` — the same with ``mask="auto"`` (GrabCut, no weights): the accuracy lost
   to segmentation; a refused mask is a miss;
 * ``essential`` — the essential-matrix baseline alone on the auto-masked images
-  (:class:`gen2sm.initializers.InitializerEstimator`, what ``gen2sm eval --method essential`` runs;
+  (:class:`gen2sm.eval.baseline.InitializerEstimator`, what ``gen2sm eval --method essential`` runs;
   a refusal is a miss), and ``essential, true mask`` on the images with their true masks;
 * ``two-side + essential`` — the auto-mask two-side run with ``initializer=essential``, starting
   from its proposal without the coarse grid when its inlier share reaches ``--skip-when-confident``
@@ -105,7 +105,8 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
     """Every row's pairs of one object."""
     from gen2sm import Gen2SM
     from gen2sm.data.synthetic import Renderer, load_mesh
-    from gen2sm.initializers import EssentialInitializer, InitializerEstimator
+    from gen2sm.eval.baseline import InitializerEstimator
+    from gen2sm.initializers import EssentialInitializer
     from gen2sm.masks import MaskRefused
 
     track = ["backbone=oracle", f"backbone.mesh={obj}", f"backbone.degradation={args.strength:g}", "backbone.resolution=16",

@@ -91,7 +91,7 @@ class PoseEstimate:
         initializer: what the initializer proposed, ``{"name", "proposals": [{elevation, azimuth,
             roll, confidence}], "refused": reason | None, "skipped_grid": bool}``; ``None`` without one.
         refused: why no pose was estimated (an initializer run alone that refused the pair:
-            :class:`gen2sm.initializers.InitializerEstimator`); then the elevation, azimuth and
+            :class:`gen2sm.eval.baseline.InitializerEstimator`); then the elevation, azimuth and
             rotation are NaN. ``None`` for every estimate that has a pose.
     """
 

@@ -35,7 +35,7 @@ Without ``--protocol`` the settings are what they always were.
 
 **Baselines** (``--method NAME``, an ``initializer`` option such as ``essential`` or ``vggt``): the
 initializer runs alone as the estimator over the same pairs and writes the same rows
-(:class:`gen2sm.initializers.InitializerEstimator`), with no diffusion backbone built; a pair it
+(:class:`gen2sm.eval.baseline.InitializerEstimator`), with no diffusion backbone built; a pair it
 refuses (the geometry not determined) is written with ``"refused"`` (the reason) and
 :data:`REFUSED_ERROR`, a miss, never skipped. The header records ``settings["method"]``.
 
@@ -248,7 +248,7 @@ def run_eval(
         loftr_weights: with ``protocol``, a LoFTR weights file for the elevation matcher (else SIFT).
         method: ``None`` (the configured :class:`gen2sm.Gen2SM`) or an ``initializer`` config option
             (``"essential"``, ``"vggt"``, ...) run alone as the estimator
-            (:class:`gen2sm.initializers.InitializerEstimator`): no diffusion backbone is built, the
+            (:class:`gen2sm.eval.baseline.InitializerEstimator`): no diffusion backbone is built, the
             option's settings come from ``initializer.*`` overrides; a refused pair is written with
             its ``refused`` reason and the error :data:`REFUSED_ERROR` (a miss). Recorded in the header.
 
@@ -389,7 +389,8 @@ def _estimators(run: _Run) -> Callable[[str | None], Any]:
         if run.method is not None:  # the initializer alone: no backbone
             if None not in cache:
                 from gen2sm.config import instantiate_node
-                from gen2sm.initializers import Initializer, InitializerEstimator
+                from gen2sm.eval.baseline import InitializerEstimator
+                from gen2sm.initializers import Initializer
 
                 cache[None] = InitializerEstimator(instantiate_node(run.cfg, "initializer", Initializer), run.cfg)
             return cache[None]

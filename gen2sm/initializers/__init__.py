@@ -2,14 +2,13 @@
 
 ``base.py`` (the :class:`Initializer` interface, :class:`Proposal`, :class:`InitializerRefused`) and
 one file per implementation: ``essential.py`` (feature matches + an essential matrix, no weights),
-``vggt.py`` (an adapter for a locally installed VGGT). ``estimator.py`` runs an initializer alone
-as the estimator (``gen2sm eval --method``).
+``vggt.py`` (an adapter for a locally installed VGGT). :class:`gen2sm.eval.baseline.InitializerEstimator`
+runs an initializer alone as the estimator (``gen2sm eval --method``).
 """
 
 from gen2sm.initializers.base import Initializer, InitializerRefused, Proposal, proposal_from_rotation, unwarped_rotation
 from gen2sm.initializers.essential import EssentialInitializer
-from gen2sm.initializers.estimator import InitializerEstimator
 from gen2sm.initializers.vggt import VGGTInitializer
 
-__all__ = ["Initializer", "InitializerRefused", "Proposal", "EssentialInitializer", "InitializerEstimator", "VGGTInitializer", "proposal_from_rotation",
+__all__ = ["Initializer", "InitializerRefused", "Proposal", "EssentialInitializer", "VGGTInitializer", "proposal_from_rotation",
            "unwarped_rotation"]

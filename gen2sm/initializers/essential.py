@@ -1,10 +1,9 @@
 r"""``essential``: two-view feature matching and an essential matrix, no weights (the classical baseline).
 
 Matches between the two images come from a :mod:`gen2sm.matching` plugin (SIFT by default, LoFTR
-from a local file), kept where both ends are on the object: by default the full-resolution images
-inside their masks when the object is larger there than the prepared side (a photo; ``images``,
-:attr:`gen2sm.images.View.original`), else the prepared (look-at warped) images, which frame the
-object in all their pixels. Each image's pixels are normalised by its camera's intrinsics, OpenCV's
+from a local file), kept where both ends are on the object: by default the prepared (look-at
+warped) images, which frame the object in all their pixels, or the full-resolution images inside
+their masks (``images="original"``, :attr:`gen2sm.images.View.original`). Each image's pixels are normalised by its camera's intrinsics, OpenCV's
 ``findEssentialMat`` (RANSAC, ``threshold`` in normalised units of ``ransac_px`` pixels) and
 ``recoverPose`` give the relative rotation, turned into that of the warped cameras, ``R_w``
 (``x_q = R_w x_r``, OpenCV; from the original cameras' ``R``, ``R_w = T_q R T_r^T`` with each view's
@@ -39,11 +38,11 @@ class EssentialInitializer(Initializer):
         homography_share: take the homography's rotation when its RANSAC inliers reach this share
             of the essential matrix's (too little parallax; :meth:`relative_rotation`); above 1:
             only when the essential matrix has no fit.
-        images: which images are matched: ``"original"`` (the full-resolution images inside their
-            masks, with their own intrinsics, when the views keep them, :attr:`gen2sm.images.View.original`),
-            ``"prepared"`` (the look-at warped model-size images on white, with ``image_K``), or
-            ``"auto"`` (default): the originals when the object is larger in both than the prepared
-            side (a photo), else the prepared images (which frame the object in all their pixels).
+        images: which images are matched: ``"prepared"`` (default: the look-at warped model-size
+            images on white, with ``image_K``, which frame the object in all their pixels) or
+            ``"original"`` (the full-resolution images inside their masks, with their own
+            intrinsics, when the views keep them, :attr:`gen2sm.images.View.original`; on 256- and
+            512-px renders it was the worse of the two, ``benchmarks/photos.py``).
 
     Raises:
         ValueError: a bad setting.
@@ -59,9 +58,9 @@ class EssentialInitializer(Initializer):
         return f"the {self.matcher.name} matcher's weights' licence (LoFTR's: Apache-2.0)"
 
     def __init__(self, matcher: Any = "sift", matcher_options: dict | None = None, min_matches: int = 12, min_inliers: int = 10,
-                 ransac_px: float = 1.0, confidence: float = 0.999, homography_share: float = 0.95, images: str = "auto") -> None:
-        if images not in ("auto", "original", "prepared"):
-            raise ValueError(f"images must be 'auto', 'original' or 'prepared', got {images!r}")
+                 ransac_px: float = 1.0, confidence: float = 0.999, homography_share: float = 0.95, images: str = "prepared") -> None:
+        if images not in ("prepared", "original"):
+            raise ValueError(f"images must be 'prepared' or 'original', got {images!r}")
         self.images = images
         self.matcher = build_matcher(matcher, **dict(matcher_options or {}))
         if not (isinstance(min_matches, int) and min_matches >= 5 and isinstance(min_inliers, int) and min_inliers >= 5):
@@ -91,8 +90,7 @@ class EssentialInitializer(Initializer):
         """
         import cv2
 
-        use_original = all(_has_original(v) for v in (reference, query)) and (
-            self.images == "original" or (self.images == "auto" and min(_object_side(v) for v in (reference, query)) > _prepared_side(reference)))
+        use_original = self.images == "original" and all(_has_original(v) for v in (reference, query))
         if use_original:  # the full-resolution images, their masks and intrinsics: the original cameras
             (a, mask0, K0), (b, mask1, K1) = ((v.original["image"], v.original["mask"], v.original["K"]) for v in (reference, query))
             m = self.matcher.match(a, b)
@@ -142,16 +140,6 @@ class EssentialInitializer(Initializer):
 def _has_original(view: Any) -> bool:
     o = getattr(view, "original", None)
     return isinstance(o, dict) and all(k in o for k in ("image", "mask", "K")) and getattr(view, "rect", None) is not None
-
-
-def _object_side(view: Any) -> int:
-    """The longer side of the object's box in the original image, pixels."""
-    ys, xs = np.nonzero(np.asarray(view.original["mask"], dtype=bool))
-    return int(max(xs.max() - xs.min(), ys.max() - ys.min()) + 1) if len(xs) else 0
-
-
-def _prepared_side(view: Any) -> int:
-    return int(np.asarray(view.image).shape[-1])
 
 
 def _on(mask: Any, points: np.ndarray) -> np.ndarray:

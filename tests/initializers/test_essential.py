@@ -130,11 +130,11 @@ def _photo_view(name, rect, side):
                                                                 "mask": np.ones((side, side), bool), "K": K})
 
 
-@pytest.mark.parametrize("side, images, used", [(512, "auto", "original"), (128, "auto", "prepared"), (128, "original", "original"),
+@pytest.mark.parametrize("side, images, used", [(512, "original", "original"), (128, "original", "original"),
                                                 (512, "prepared", "prepared")])
 def test_matching_the_originals_turns_their_rotation_into_the_warped_cameras(side, images, used):
-    """Known answer: exact matches of the original cameras P0, P1 give R_w = T_q (R_1 R_0^T) T_r^T; "auto" matches the
-    originals only where the object is larger there than the prepared side."""
+    """Known answer: exact matches of the original cameras P0, P1 give R_w = T_q (R_1 R_0^T) T_r^T when the originals are
+    matched; the prepared images' matches give R_w directly."""
     P0 = geometry.viewpoint_to_pose(25.0, 0.0, 2.0).numpy()
     P1 = geometry.viewpoint_to_pose(40.0, 55.0, 2.0).numpy()
     T0, T1 = geometry.rotation_y(6.0).double(), (geometry.rotation_x(-4.0) @ geometry.rotation_y(3.0)).double()
@@ -145,4 +145,4 @@ def test_matching_the_originals_turns_their_rotation_into_the_warped_cameras(sid
     expected = T1.numpy() @ R @ T0.numpy().T if used == "original" else R  # the exact matcher's points are the originals'
     assert float(geometry.rotation_error(R_w, expected)) < 0.05
     with pytest.raises(ValueError, match="images must be"):
-        EssentialInitializer(images="full")
+        EssentialInitializer(images="auto")

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from gen2sm import geometry
-from gen2sm.initializers import InitializerEstimator, VGGTInitializer
+from gen2sm.eval.baseline import InitializerEstimator
+from gen2sm.initializers import VGGTInitializer
 
 STANDIN = {
     "__init__.py": "",

@@ -9,4 +9,4 @@ min_matches: 12
 min_inliers: 10
 ransac_px: 1.0
 homography_share: 0.95 # a homography with this share of the essential matrix's inliers: too little parallax, its rotation
-images: auto           # the full-resolution images where the object is larger than the 256-px warps (a photo), else the warps
+images: prepared       # match the 256-px look-at warps (or original: the full-resolution images inside their masks)

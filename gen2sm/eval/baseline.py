@@ -1,5 +1,8 @@
 """An initializer run alone as the estimator: the baselines of ``gen2sm eval --method NAME``.
 
+(It lives in ``eval``, above :mod:`gen2sm.estimator`, whose :class:`~gen2sm.PoseEstimate` it returns:
+``initializers`` sits below the estimator, which imports it.)
+
 :class:`InitializerEstimator` answers the calls ``gen2sm eval`` makes of a :class:`gen2sm.Gen2SM`
 (:meth:`prepare_reference`, :meth:`estimate`, :meth:`licenses`, :meth:`identity`) with an
 :class:`~gen2sm.initializers.Initializer`'s first proposal and no diffusion model: no backbone is
@@ -19,6 +22,7 @@ from typing import Any
 
 import torch
 
+from gen2sm.estimator import PoseEstimate
 from gen2sm.initializers.base import Initializer, InitializerRefused, unwarped_rotation
 
 __all__ = ["InitializerEstimator", "ReferenceOnly"]
@@ -62,8 +66,6 @@ class InitializerEstimator:
 
     def estimate(self, reference: ReferenceOnly, query: Any) -> Any:
         """The pose of ``query`` relative to ``reference`` from the initializer's first proposal, or a refusal."""
-        from gen2sm.estimator import PoseEstimate
-
         start = time.perf_counter()
         ref = reference.reference
         try:
