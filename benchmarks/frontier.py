@@ -29,7 +29,8 @@ configurations may share it, one after another or at once); a rerun skips the ob
     python benchmarks/frontier.py --track oracle --objects 16 --queries 3 --out benchmarks/results/frontier/oracle_s1
     python benchmarks/frontier.py --track oracle --strength 0 --configs light fast --objects 8 --queries 3 \\
         --out benchmarks/results/frontier/oracle_s0
-    python benchmarks/frontier.py --track shipped --configs light fast --objects 16 --queries 3 --out benchmarks/results/frontier/shipped
+    python benchmarks/frontier.py --track shipped --configs fast --objects 16 --queries 3 --out benchmarks/results/frontier/shipped
+    python benchmarks/frontier.py --track shipped --configs light --objects 8 --queries 3 --out benchmarks/results/frontier/shipped
 """
 
 from __future__ import annotations
