@@ -64,7 +64,7 @@ class InitializerEstimator:
         the proposal's viewpoint: the rotation, which is scored, does not depend on it)."""
         return ReferenceOnly(view, 0.0 if view.elevation is None else float(view.elevation))
 
-    def estimate(self, reference: ReferenceOnly, query: Any) -> Any:
+    def estimate(self, reference: ReferenceOnly, query: Any) -> PoseEstimate:
         """The pose of ``query`` relative to ``reference`` from the initializer's first proposal, or a refusal."""
         start = time.perf_counter()
         ref = reference.reference
