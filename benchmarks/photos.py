@@ -51,6 +51,7 @@ from gen2sm import geometry  # noqa: E402
 from gen2sm.data.backgrounds import BACKGROUNDS, composite, textured_background  # noqa: E402
 from gen2sm.data.pairs import SyntheticPair  # noqa: E402
 from gen2sm.eval.metrics import random_azimuth_errors  # noqa: E402
+from gen2sm.eval.runner import REFUSED_ERROR  # noqa: E402
 
 ROWS = ("two-side, true mask", "two-side, auto mask", "essential", "essential, true mask", "two-side + essential")
 
@@ -85,7 +86,7 @@ def _change(pair: SyntheticPair) -> float:
     return float(geometry.rotation_error(pair.gt_rotation(), torch.eye(3, dtype=torch.float64)))
 
 
-def _view(renderer, viewpoint, background: np.ndarray, mask: str, size: int):
+def _view(renderer, viewpoint, background: np.ndarray, mask: str):
     """A composited render loaded with the true mask or ``mask="auto"`` (raises MaskRefused), the true elevation given."""
     from gen2sm.images import load_view
 
@@ -95,7 +96,7 @@ def _view(renderer, viewpoint, background: np.ndarray, mask: str, size: int):
     return view.with_elevation(view.meta["looked_at_viewpoint"]["elevation"])
 
 
-def _ROW_SETUPS(plain, essential, started) -> tuple:
+def _row_setups(plain, essential, started) -> tuple:
     """(row, estimator, mask) of every row."""
     return (("two-side, true mask", plain, "true"), ("two-side, auto mask", plain, "auto"), ("essential", essential, "auto"),
             ("essential, true mask", essential, "true"), ("two-side + essential", started, "auto"))
@@ -125,35 +126,35 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
         refs = {}
         for m in ("true", "auto"):
             try:
-                refs[m] = _view(renderer, ref_vp, backgrounds[0], m, args.size)
+                refs[m] = _view(renderer, ref_vp, backgrounds[0], m)
             except MaskRefused as exc:
                 refs[m] = exc
         states = {}
-        for name, est, m in _ROW_SETUPS(plain, essential, started):
+        for name, est, m in _row_setups(plain, essential, started):
             if name in rows and not isinstance(refs[m], Exception):
                 states[name] = est.prepare_reference(refs[m])
         for j, (pair, _) in enumerate(group):
             queries = {}
             for m in ("true", "auto"):
                 try:
-                    queries[m] = _view(renderer, pair.query, backgrounds[1 + j], m, args.size)
+                    queries[m] = _view(renderer, pair.query, backgrounds[1 + j], m)
                 except MaskRefused as exc:
                     queries[m] = exc
-            for name, est, m in _ROW_SETUPS(plain, essential, started):
+            for name, est, m in _row_setups(plain, essential, started):
                 if name not in rows:
                     continue
                 rec = {"object": obj, "background": kind, "reference": list(pair.reference), "query": list(pair.query),
                        "viewpoint_change": _change(pair), "refused": None, "rows": 0, "seconds": 0.0, "skipped_grid": False}
                 bad = refs[m] if isinstance(refs[m], Exception) else queries[m] if isinstance(queries[m], Exception) else None
                 if bad is not None:
-                    rec.update(refused=f"mask: {bad}", rotation_error=180.0)
+                    rec.update(refused=f"mask: {bad}", rotation_error=REFUSED_ERROR)
                 else:
                     t0 = time.perf_counter()
                     pose = est.estimate(states[name], queries[m])
                     rec["seconds"] = time.perf_counter() - t0
                     rec["rows"] = int(pose.rows)
                     if pose.refused is not None:
-                        rec.update(refused=pose.refused, rotation_error=180.0)
+                        rec.update(refused=pose.refused, rotation_error=REFUSED_ERROR)
                     else:
                         rec["rotation_error"] = float(geometry.rotation_error(pose.rotation, pair.gt_rotation()))
                         rec["skipped_grid"] = bool((pose.initializer or {}).get("skipped_grid", False))
@@ -170,6 +171,11 @@ def summary(pairs: list[dict], bands: list[float]) -> dict:
         return {"pairs": len(ps), "acc15": float((e <= 15).mean()), "acc30": float((e <= 30).mean()), "median": float(np.median(e)),
                 "refused": sum(p["refused"] is not None for p in ps), "rows": float(np.mean([p["rows"] for p in ps])),
                 "seconds": float(np.mean([p["seconds"] for p in ps])), "skipped_grid": sum(bool(p.get("skipped_grid")) for p in ps)}
+    return _splits(pairs, bands, one)
+
+
+def _splits(pairs: list[dict], bands: list[float], one) -> dict:
+    """``one(pairs)`` over all pairs (``"all"``), each viewpoint-change band (``"lo-hi"``) and each background kind."""
     out = {"all": one(pairs)}
     for lo, hi in zip(bands[:-1], bands[1:]):
         out[f"{lo:g}-{hi:g}"] = one([p for p in pairs if lo <= p["viewpoint_change"] < hi])
@@ -178,24 +184,27 @@ def summary(pairs: list[dict], bands: list[float]) -> dict:
     return out
 
 
+def _stem(row: str) -> str:
+    """A row's file name in ``--out/runs`` (without the shard and ``.json``)."""
+    return row.replace(" ", "_").replace(",", "").replace("+", "plus")
+
+
 def baselines(pairs: list[dict], bands: list[float]) -> dict[str, dict]:
     """Random azimuth (at the true elevation; its expected accuracies over 720 azimuths, the median of all their
     errors) and no change (the reference's own viewpoint: the error is the viewpoint change), on the same pairs."""
+    by_id = {id(p): random_azimuth_errors(p["reference"][0], p["query"][0],  # once per pair, shared by every split
+                                          SyntheticPair(p["object"], tuple(p["reference"]), tuple(p["query"])).gt_rotation(), 720).numpy()
+             for p in pairs}
+
     def rand(ps: list[dict]) -> dict:
         if not ps:
             return {"pairs": 0}
-        errs = [random_azimuth_errors(p["reference"][0], p["query"][0],
-                                      SyntheticPair(p["object"], tuple(p["reference"]), tuple(p["query"])).gt_rotation(), 720).numpy()
-                for p in ps]
+        errs = [by_id[id(p)] for p in ps]
         return {"pairs": len(ps), "acc15": float(np.mean([(e <= 15).mean() for e in errs])),
                 "acc30": float(np.mean([(e <= 30).mean() for e in errs])), "median": float(np.median(np.concatenate(errs))),
                 "refused": 0, "rows": 0.0, "seconds": 0.0, "skipped_grid": 0}
 
-    random_row = {"all": rand(pairs)}
-    for lo, hi in zip(bands[:-1], bands[1:]):
-        random_row[f"{lo:g}-{hi:g}"] = rand([p for p in pairs if lo <= p["viewpoint_change"] < hi])
-    for kind in BACKGROUNDS:
-        random_row[kind] = rand([p for p in pairs if p["background"] == kind])
+    random_row = _splits(pairs, bands, rand)
     none = [{**p, "rotation_error": p["viewpoint_change"], "refused": None, "rows": 0, "seconds": 0.0} for p in pairs]
     return {"random azimuth": random_row, "no change": summary(none, bands)}
 
@@ -246,7 +255,7 @@ def main(argv: list[str] | None = None) -> dict:
         mine, suffix = objects[k::n], f".{k}of{n}"
     runs: dict[str, list[dict]] = {}
     for r in args.rows:
-        path = out / "runs" / f"{r.replace(' ', '_').replace(',', '').replace('+', 'plus')}{suffix}.json"
+        path = out / "runs" / f"{_stem(r)}{suffix}.json"
         runs[r] = json.loads(path.read_text())["pairs"] if path.exists() else []
     if not args.report_only:
         for obj in mine:
@@ -256,7 +265,7 @@ def main(argv: list[str] | None = None) -> dict:
             got = run_object(obj, group, args, tuple(args.rows))
             for r in args.rows:
                 runs[r] = [q for q in runs[r] if q["object"] != obj] + got[r]
-                path = out / "runs" / f"{r.replace(' ', '_').replace(',', '').replace('+', 'plus')}{suffix}.json"
+                path = out / "runs" / f"{_stem(r)}{suffix}.json"
                 tmp = path.with_suffix(".tmp")
                 tmp.write_text(json.dumps({"row": r, "pairs": runs[r]}, indent=1))
                 tmp.replace(path)
@@ -265,7 +274,7 @@ def main(argv: list[str] | None = None) -> dict:
     # the report: every shard's pairs
     every: dict[str, list[dict]] = {r: [] for r in args.rows}
     for r in args.rows:
-        stem = r.replace(' ', '_').replace(',', '').replace('+', 'plus')
+        stem = _stem(r)
         for path in sorted((out / "runs").glob(f"{stem}*.json")):
             if path.name == f"{stem}.json" or path.name[len(stem):].startswith("."):
                 every[r] += json.loads(path.read_text())["pairs"]

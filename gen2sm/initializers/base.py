@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Proposal", "Initializer", "InitializerRefused", "proposal_from_rotation", "unwarped_rotation"]
+__all__ = ["Proposal", "Initializer", "InitializerRefused", "look_at_turn", "proposal_from_rotation", "unwarped_rotation"]
 
 
 class InitializerRefused(ValueError):
@@ -68,21 +68,24 @@ def proposal_from_rotation(R_w: Any, reference_elevation: float, confidence: flo
     return Proposal(el, az % 360.0, roll, float(confidence), info, tuple(tuple(float(v) for v in row) for row in R_w))
 
 
+def look_at_turn(view: Any) -> torch.Tensor:
+    """``T = rect R_z(roll)``, ``(3, 3)`` float64: how a view's look-at warp turned its camera, ``x_warp = T x_orig``
+    (:attr:`gen2sm.images.View.rect` and ``roll``)."""
+    from gen2sm import geometry
+
+    rect = torch.as_tensor(view.rect, dtype=torch.float64)
+    roll = float(getattr(view, "roll", 0.0) or 0.0)
+    return rect @ geometry.rotation_z(roll).double() if roll else rect
+
+
 def unwarped_rotation(R_w: Any, reference: Any, query: Any) -> torch.Tensor:
     r"""The rotation from the original reference camera to the original query camera, ``(3, 3)`` float64.
 
     Each :class:`gen2sm.images.View` was turned by its look-at warp, ``x_warp = rect R_z(roll) x_orig``
     (:attr:`gen2sm.images.View.rect` and ``roll``), so :math:`R = (R_{rect,q} R_z(\rho_q))^\top R_w
-    R_{rect,r} R_z(\rho_r)`.
+    R_{rect,r} R_z(\rho_r)` (:func:`look_at_turn`).
     """
-    from gen2sm import geometry
-
-    def turn(view: Any) -> torch.Tensor:
-        rect = torch.as_tensor(view.rect, dtype=torch.float64)
-        roll = float(getattr(view, "roll", 0.0) or 0.0)
-        return rect @ geometry.rotation_z(roll).double() if roll else rect
-
-    return turn(query).T @ torch.as_tensor(np.asarray(R_w, dtype=np.float64)) @ turn(reference)
+    return look_at_turn(query).T @ torch.as_tensor(np.asarray(R_w, dtype=np.float64)) @ look_at_turn(reference)
 
 
 class Initializer(abc.ABC):

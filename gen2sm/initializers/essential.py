@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from gen2sm.initializers.base import Initializer, InitializerRefused, Proposal, proposal_from_rotation
+from gen2sm.initializers.base import Initializer, InitializerRefused, Proposal, look_at_turn, proposal_from_rotation
 from gen2sm.matching import build_matcher
+from gen2sm.matching.base import on_mask
 
 __all__ = ["EssentialInitializer"]
 
@@ -95,7 +96,7 @@ class EssentialInitializer(Initializer):
             (a, mask0, K0), (b, mask1, K1) = ((v.original["image"], v.original["mask"], v.original["K"]) for v in (reference, query))
             m = self.matcher.match(a, b)
             if len(m):
-                m = m.select(_on(mask0, m.points0) & _on(mask1, m.points1))
+                m = m.select(on_mask(mask0, m.points0) & on_mask(mask1, m.points1))
         else:  # the prepared (look-at warped, model-size) images on white
             m = self.matcher.match_foreground(reference.image, query.image)
             K0, K1 = (v.image_K if v.image_K is not None else v.K for v in (reference, query))
@@ -129,7 +130,7 @@ class EssentialInitializer(Initializer):
                                          f"fewer than {self.min_inliers}: the geometry is not determined")
         R = np.asarray(R, dtype=np.float64)
         if use_original:  # the original cameras' rotation, turned into the warped cameras' (x_warp = T x_orig)
-            R = _turn(query) @ R @ _turn(reference).T
+            R = look_at_turn(query).numpy() @ R @ look_at_turn(reference).numpy().T
         return R, info
 
     def propose(self, reference: Any, query: Any, reference_elevation: float) -> list[Proposal]:
@@ -140,24 +141,6 @@ class EssentialInitializer(Initializer):
 def _has_original(view: Any) -> bool:
     o = getattr(view, "original", None)
     return isinstance(o, dict) and all(k in o for k in ("image", "mask", "K")) and getattr(view, "rect", None) is not None
-
-
-def _on(mask: Any, points: np.ndarray) -> np.ndarray:
-    """Whether each ``(x, y)`` pixel point lies on ``mask`` ``(H, W)``."""
-    mask = np.asarray(mask, dtype=bool)
-    h, w = mask.shape
-    xi = np.clip(np.rint(points[:, 0]).astype(int), 0, w - 1)
-    yi = np.clip(np.rint(points[:, 1]).astype(int), 0, h - 1)
-    return mask[yi, xi]
-
-
-def _turn(view: Any) -> np.ndarray:
-    """``T = rect R_z(roll)``: the look-at warp's rotation of a view's camera, ``x_warp = T x_orig``."""
-    from gen2sm import geometry
-
-    rect = np.asarray(view.rect, dtype=np.float64)
-    roll = float(getattr(view, "roll", 0.0) or 0.0)
-    return rect @ geometry.rotation_z(roll).double().numpy() if roll else rect
 
 
 def _nearest_rotation(H: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["MATCHERS", "Matcher", "Matches", "to_uint8", "foreground"]
+__all__ = ["MATCHERS", "Matcher", "Matches", "to_uint8", "foreground", "on_mask"]
 
 #: matcher names accepted by :func:`gen2sm.matching.build_matcher` (the ``matcher=`` option of the elevation estimator)
 MATCHERS = ("sift", "loftr")
@@ -72,6 +72,16 @@ def to_uint8(image: Any) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def on_mask(mask: Any, points: np.ndarray) -> np.ndarray:
+    """Whether each ``(x, y)`` pixel point ``(N, 2)`` lies on ``mask`` ``(H, W)`` (rounded to the nearest pixel, clipped
+    into the image): ``(N,)`` bool."""
+    mask = np.asarray(mask, dtype=bool)
+    h, w = mask.shape[:2]
+    xi = np.clip(np.rint(points[:, 0]).astype(int), 0, w - 1)
+    yi = np.clip(np.rint(points[:, 1]).astype(int), 0, h - 1)
+    return mask[yi, xi]
+
+
 def foreground(image_u8: np.ndarray, threshold: int = 245) -> np.ndarray:
     """``(H, W)`` bool: pixels that are not white (some channel ``<= threshold``), as One-2-3-45 keeps matches."""
     return (image_u8 <= threshold).any(axis=-1)
@@ -93,13 +103,7 @@ class Matcher(ABC):
         m = self.match(a, b)
         if not len(m):
             return m
-        keep = np.ones(len(m), dtype=bool)
-        for img, pts in ((a, m.points0), (b, m.points1)):
-            h, w = img.shape[:2]
-            xi = np.clip(np.rint(pts[:, 0]).astype(int), 0, w - 1)
-            yi = np.clip(np.rint(pts[:, 1]).astype(int), 0, h - 1)
-            keep &= foreground(img, threshold)[yi, xi]
-        return m.select(keep)
+        return m.select(on_mask(foreground(a, threshold), m.points0) & on_mask(foreground(b, threshold), m.points1))
 
     def config(self) -> dict:
         """JSON-serialisable settings (recorded in results)."""
