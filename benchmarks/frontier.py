@@ -12,8 +12,13 @@ Tracks:
 
 * ``oracle`` — the degradation oracle (``backbone=oracle backbone.degradation=s``, a simulated
   generation error growing with the viewpoint change; ``s = 1`` by default, ``s = 0`` is the exact
-  oracle) on held-out procedural objects (``procedural:720000+``: nothing was tuned on them; the
-  presets' rungs were chosen on ``procedural:710000+``, ``--object-start 710000``). One oracle per
+  oracle) on procedural objects: ``procedural:720000+`` by default (held-out for the first presets,
+  whose rungs were chosen on ``procedural:710000+``; today's ``fast`` and ``light`` were re-chosen
+  after seeing these pairs, so they are now a tuning set) and ``--object-start 740000``, the fresh
+  held-out set nothing was tuned on, with ``--seed 21`` (new objects and new viewpoints: seed 20's
+  are the tuning set's), fixed before today's presets were run on it. ``paper`` is dear here, so
+  ``--only-missed-by light fast`` runs it on the pairs those missed only: an upper bound on what
+  they lose to it. One oracle per
   object is shared by every configuration, so renders are cached across them (seconds/query of the
   later configurations are then lower than alone; rows are not affected).
 * ``shipped`` — the shipped small model (``backbone=shipped``, its declared timestep range) on
@@ -29,8 +34,13 @@ configurations may share it, one after another or at once); a rerun skips the ob
     python benchmarks/frontier.py --track oracle --objects 16 --queries 3 --out benchmarks/results/frontier/oracle_s1
     python benchmarks/frontier.py --track oracle --strength 0 --configs light fast --objects 8 --queries 3 \\
         --out benchmarks/results/frontier/oracle_s0
-    python benchmarks/frontier.py --track shipped --configs fast --objects 16 --queries 3 --out benchmarks/results/frontier/shipped
-    python benchmarks/frontier.py --track shipped --configs light --objects 8 --queries 3 --out benchmarks/results/frontier/shipped
+    python benchmarks/frontier.py --track oracle --configs light fast --objects 16 --queries 3 --object-start 740000 \\
+        --seed 21 --out benchmarks/results/frontier/heldout_seed21_s1
+    python benchmarks/frontier.py --track oracle --configs paper --only-missed-by light fast --objects 16 --queries 3 \\
+        --object-start 740000 --seed 21 --out benchmarks/results/frontier/heldout_seed21_s1
+    python benchmarks/frontier.py --track oracle --strength 0 --configs light fast --objects 8 --queries 3 --object-start 740000 \\
+        --seed 21 --out benchmarks/results/frontier/heldout_seed21_s0
+    python benchmarks/frontier.py --track shipped --configs light fast --objects 16 --queries 3 --out benchmarks/results/frontier/shipped
 """
 
 from __future__ import annotations
@@ -60,6 +70,7 @@ CONFIGS: dict[str, tuple[str, list[str]]] = {
     "fast": ("fast", []),
     "grid 6 views": ("fast", ["search=grid"]),
     "grid_fast 6 views": ("fast", ["search=grid_fast"]),
+    "halving_trust 64 views": ("fast", ["n_views=64", "search=halving_trust"]),
     "grid M=1": ("paper", ["n_samples=1", "n_samples_refine=1", "search=grid"]),
     "halving 3-8 views": ("fast", ["n_views=64", "search=halving"]),
     "halving 1 basin": ("fast", ["n_views=64", "search=halving", "search.strategies.halving.basins=1"]),
@@ -109,6 +120,20 @@ def _slug(name: str) -> str:
 def _pair_json(r: PairResult) -> dict:
     return {"object": r.pair.object, "reference": r.pair.reference, "query": r.pair.query, "estimate": [r.elevation, r.azimuth],
             "rotation_error": r.rotation_error, "viewpoint_change": viewpoint_change(r.pair), "rows": r.rows, "seconds": r.seconds}
+
+
+def missed_pairs(runs: dict[str, list[PairResult]], configs: list[str], pairs: list, degrees: float) -> list:
+    """The pairs (of ``pairs``, in their order) that any of ``configs`` missed by more than ``degrees`` in ``runs``.
+
+    Raises:
+        SystemExit: a configuration has no saved pairs (run it first).
+    """
+    bad = set()
+    for name in configs:
+        if not runs.get(name):
+            raise SystemExit(f"--only-missed-by {name!r}: no saved pairs of it in --out; run it there first")
+        bad |= {id(r.pair) for r in runs[name] if not r.rotation_error <= degrees}
+    return [q for q in pairs if id(q) in bad]
 
 
 def save_run(out: Path, name: str, results: list[PairResult], meta: dict, shard: tuple[int, int] | None = None) -> None:
@@ -238,6 +263,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="compute nothing: write the table and the plot of what --out holds for these --configs on these "
                         "--objects' pairs, into --out/report_<objects>x<queries>/")
+    p.add_argument("--only-missed-by", nargs="+", default=None, metavar="CONFIG", choices=list(CONFIGS),
+                   help="run --configs only on the pairs these configurations (saved in --out) miss by more than "
+                        "--miss-degrees, saved as '<configuration> on <CONFIG> misses': what bounds the accuracy those "
+                        "configurations lose to --configs without running --configs on every pair")
+    p.add_argument("--miss-degrees", type=float, default=15.0, help="a miss of --only-missed-by: a rotation error above this")
     p.add_argument("overrides", nargs="*", help="extra config overrides for every configuration")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -259,11 +289,17 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--shard must be K/N with 0 <= K < N, got {args.shard}")
         shard = (k, n)
     mine = [] if args.report_only else objects if shard is None else objects[shard[0]::shard[1]]
+    missed = None
+    if args.only_missed_by:
+        missed = missed_pairs(done, args.only_missed_by, pairs, args.miss_degrees)
+        mine = [o for o in mine if any(q.object == o for q in missed)]
     for obj in mine:
-        group = [q for q in pairs if q.object == obj]
+        group = [q for q in pairs if q.object == obj and (missed is None or any(q is m for m in missed))]
         backbone = None
-        for name in args.configs:
-            preset, ov = CONFIGS[name]
+        for config in args.configs:
+            preset, ov = CONFIGS[config]
+            name = config if missed is None else f"{config} on {'+'.join(args.only_missed_by)} misses"
+            runs.setdefault(name, [])
             if len([r for r in done.get(name, []) if r.pair.object == obj]) == len(group):  # done before: resumed
                 # what this process's own file holds is saved again with what it adds
                 runs[name] += [r for r in load_runs(out, pairs, _run_path(out, name, shard)).get(name, []) if r.pair.object == obj]
@@ -286,12 +322,12 @@ def main(argv: list[str] | None = None) -> None:
         write(out, load_runs(out, pairs), meta, acc.summary)
     runs = load_runs(out, pairs)
     if args.report_only:  # a report of a prefix of the objects: its own folder, the saved runs untouched
-        runs = {n: r for n, r in runs.items() if n in args.configs}
+        runs = {n: r for n, r in runs.items() if n in args.configs or n.split(" on ")[0] in args.configs}
         out = out / f"report_{args.objects}x{args.queries}"
     table = write(out, runs, meta, acc.summary)
     print(table)
     title = (f"{args.track} track" + (f", s = {args.strength:g}" if args.track == "oracle" else "") +
-             f": {len(pairs)} held-out pairs ({args.objects} objects × {args.queries} queries, seed {args.seed})")
+             f": {len(pairs)} pairs ({args.objects} objects from {objects[0]}, {args.queries} queries each, seed {args.seed})")
     print(f"plot: {plot(out, runs, acc.summary, title)}")
 
 

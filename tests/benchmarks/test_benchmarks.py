@@ -138,6 +138,24 @@ def test_frontier_prints_rows_beside_baselines_resumes_and_joins_shards(tmp_path
     frontier.main([*args, "--out", str(tmp_path)])
     assert "errors" not in capsys.readouterr().out and (tmp_path / "table.md").read_text() == table
     assert frontier.pareto([(1.0, 0.5), (2.0, 0.4), (3.0, 0.9), (0.5, 0.1)]) == [3, 0, 2]
+    # --only-missed-by: nothing missed by more than 1000 degrees runs nothing; every pair is missed by more than -1
+    frontier.main([*args, "--out", str(tmp_path), "--only-missed-by", "fast", "--miss-degrees", "1000", "--configs", "halving 1 basin"])
+    assert "errors" not in capsys.readouterr().out
+    frontier.main([*args, "--out", str(tmp_path), "--only-missed-by", "fast", "--miss-degrees", "-1", "--configs", "halving 1 basin"])
+    assert "| halving 1 basin on fast misses | 4 |" in (tmp_path / "table.md").read_text()
+    with pytest.raises(SystemExit, match="no saved pairs"):
+        frontier.main([*args, "--out", str(tmp_path), "--only-missed-by", "paper"])
+
+
+def test_missed_pairs_are_those_any_configuration_misses():
+    from types import SimpleNamespace as NS
+
+    frontier = load("frontier")
+    pairs = [NS(i=i) for i in range(4)]
+    runs = {"a": [NS(pair=pairs[0], rotation_error=20.0), NS(pair=pairs[1], rotation_error=3.0)],
+            "b": [NS(pair=pairs[2], rotation_error=float("nan")), NS(pair=pairs[3], rotation_error=15.0)]}
+    assert frontier.missed_pairs(runs, ["a", "b"], pairs, 15.0) == [pairs[0], pairs[2]]  # nan is a miss, 15 is not
+    assert frontier.missed_pairs(runs, ["a"], pairs, 2.0) == [pairs[0], pairs[1]]
 
 
 def test_masks_benchmark_prints_iou_beside_the_centred_box(capsys, tmp_path):

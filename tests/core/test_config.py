@@ -140,9 +140,13 @@ def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
         assert isinstance(trust, TrustRegionRefine) and trust.starts == 2 and trust.term_stride == 2
         assert grid.keep == 2 and grid.azimuth_rounds == ((-30.0, -15.0, 15.0, 30.0),)
         assert cfg.upright == "image"
-    # the light preset halves its coarse candidates over the views, then refines within the bounds
-    halving, trust = instantiate_node(compose("light"), "search", SearchStrategy).strategies
+    # search=halving_trust halves its coarse candidates over the views, then refines within the bounds
+    halving, trust = instantiate_node(compose("light", ["search=halving_trust"]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and isinstance(trust, TrustRegionRefine) and trust.term_stride == 4
+    # the light preset: the official grid with its final elevation round on 16 views, then the trust region
+    light = compose("light")
+    grid, trust = instantiate_node(light, "search", SearchStrategy).strategies
+    assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == (-15.0, 15.0) and light.n_views == 16
     paper = compose("paper")
     assert isinstance(instantiate_node(paper, "search", SearchStrategy).strategies[-1], SGDRefine) and paper.upright == "looked_at"
     assert [type(s).__name__ for s in instantiate_node(compose("demo"), "search", SearchStrategy).strategies] == ["GridSearch"]

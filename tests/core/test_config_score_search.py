@@ -12,7 +12,7 @@ def test_one_side_brings_its_search_unless_one_is_named():
     assert list(compose("paper", ["score=one_side", "search=grid_sgd"]).search.strategies) == ["grid", "sgd"]
     assert list(compose("paper", ["score=two_side"]).search.strategies) == ["grid", "sgd"]  # the paper preset's
     assert list(compose(None, ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the default
-    assert list(compose("light", ["score=two_side"]).search.strategies) == ["halving", "trust"]  # the light preset's
+    assert list(compose("light", ["score=two_side"]).search.strategies) == ["grid", "trust"]  # the light preset's
     assert list(compose("demo", ["score=two_side"]).search.strategies) == ["grid"]  # the demo preset's own choice
     assert list(compose("light", ["search=grid_trust"]).search.strategies) == ["grid", "trust"]
     # what each brings: one-side's narrow basins get the azimuth round at every coarse elevation and a

@@ -163,8 +163,12 @@ def test_presets_light_and_fast_compose():
     from gen2sm.config import compose, instantiate_node
     from gen2sm.search import SearchStrategy, TrustRegionRefine
 
-    halving, trust = instantiate_node(compose("light", ["backbone=tiny_random"]), "search", SearchStrategy).strategies
+    halving, trust = instantiate_node(compose("fast", ["backbone=tiny_random", "search=halving_trust"]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and halving.rungs == (4, 8, 16) and isinstance(trust, TrustRegionRefine)
+    light = compose("light", ["backbone=tiny_random"])  # the fast preset's search on 16 views
+    grid, trust = instantiate_node(light, "search", SearchStrategy).strategies
+    assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == (-15.0, 15.0) and light.n_views == 16 and light.n_samples == 1
+    assert isinstance(trust, TrustRegionRefine) and trust.iterations == 6 and trust.term_stride == 2
     fast = compose("fast", ["backbone=tiny_random"])
     grid, trust = instantiate_node(fast, "search", SearchStrategy).strategies
     assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == (-15.0, 15.0) and fast.n_views == 6 and fast.n_samples == 1

@@ -77,7 +77,7 @@ def test_the_estimator_records_proposals_and_refusals_and_refuses_a_search_witho
     from gen2sm.data.synthetic import Renderer, load_mesh, save_render
 
     with pytest.raises(ValueError, match="does not evaluate an initializer's proposals"):
-        Gen2SM.from_config("light", ["backbone=tiny_random", "initializer=essential", "n_views=2"])
+        Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "search=halving_trust"])
     est = Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "progress=false"])
     with Renderer(load_mesh("procedural:3"), size=64) as r:
         save_render(r.render(30.0, 0.0), tmp_path / "ref.png")

@@ -1,8 +1,8 @@
-# The fast preset's search: the official coarse-to-fine grid with its final elevation round, then a short
+# The fast and light presets' search (on 6 and 16 intermediate views): the official coarse-to-fine grid with its final elevation round, then a short
 # bounded trust-region refinement (gen2sm.search.trust_region) from the best candidate alone: 6 tries, one
 # loss-and-gradient evaluation per try on every other intermediate view, so the pose is not left on the
-# grid's 5-degree azimuth and 15-degree elevation steps. About 5% of the paper preset's rows
-# (benchmarks/frontier.py).
+# grid's 5-degree azimuth and 15-degree elevation steps. About 5% and 13% of the paper preset's
+# rows (benchmarks/frontier.py).
 _target_: gen2sm.search.Chain
 strategies:
   grid:
