@@ -74,6 +74,9 @@ CONFIGS: dict[str, tuple[str, list[str]]] = {
     "grid M=1": ("paper", ["n_samples=1", "n_samples_refine=1", "search=grid"]),
     "halving 3-8 views": ("fast", ["n_views=64", "search=halving"]),
     "halving 1 basin": ("fast", ["n_views=64", "search=halving", "search.strategies.halving.basins=1"]),
+    # the refinement's early stop (TrustRegionRefine(settle=...)): two tries in a row under 0.5 degrees end it
+    "light settle 0.5": ("light", ["search.strategies.trust.settle=0.5"]),
+    "fast settle 0.5": ("fast", ["search.strategies.trust.settle=0.5"]),
 }
 DEFAULT_CONFIGS = ("paper", "light", "fast", "halving 3-8 views", "halving 1 basin")
 

@@ -8,9 +8,10 @@ script for one GPU (about 8 minutes with the defaults, ``--budget-s``):
   it prepares one reference (the N intermediate views: DDIM 50 steps with guidance) with every
   saving off, then, on the same backbone and state, times ``--queries`` queries for each
   configuration: ``base`` (every saving off), ``single`` (single-token cross-attention),
-  ``prefix`` (the shared camera-independent prefix), ``channels_last``, ``eager_all`` (those three),
-  then ``compile`` (``torch.compile``, ``--compile-mode``; the gradient calls of the refinement run
-  eager unless ``--compile-grad``) and ``all`` (the three and compile); before the first compiled
+  ``prefix`` (the shared camera-independent prefix), ``channels_last``, ``pack`` (the score's
+  ``pack_blocks``: both directions of the two-side score in the same model calls),
+  ``eager_all`` (those four), then ``compile`` (``torch.compile``, ``--compile-mode``; the gradient calls of the refinement run
+  eager unless ``--compile-grad``) and ``all`` (the four and compile); before the first compiled
   configuration one ``grad_chunk_rows`` call compares the compiled output and camera gradients
   with eager ones (``compile_grad_check`` in the JSON: on a CPU, inductor's gradients were wrong);
   see :mod:`gen2sm.backbones.unet_savings` and :class:`gen2sm.backbones.zero123.Zero123Backbone`;
@@ -62,8 +63,16 @@ EAGER = {
     "single": {"single_token_attention": True},
     "prefix": {"share_prefix": True},
     "channels_last": {"channels_last": True},
-    "eager_all": {"single_token_attention": True, "share_prefix": True, "channels_last": True},
+    "pack": {"pack_blocks": True},
+    "eager_all": {"single_token_attention": True, "share_prefix": True, "channels_last": True, "pack_blocks": True},
 }
+#: options of the score, not of the backbone (set on the score before the timed queries)
+SCORE_OPTIONS = ("pack_blocks",)
+
+
+def backbone_options(opts: dict) -> dict:
+    """``opts`` without the score's options (what ``Zero123Backbone.configure`` takes)."""
+    return {k: v for k, v in opts.items() if k not in SCORE_OPTIONS}
 COMPILED = {"compile": {"compile": True}, "all": {**EAGER["eager_all"], "compile": True}}
 DEFAULT_OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "gpu_timing.json")
 
@@ -190,7 +199,7 @@ def main(argv: list[str] | None = None) -> dict:
     def compile_grad_check(preset: str, opts: dict) -> dict:
         """Compiled against eager output and camera gradients on one grad_chunk_rows call (compiles that shape)."""
         rows = getattr(setups[preset]["score"], "grad_chunk_rows", 16)
-        bb.configure(**{**OFF, **opts, "compile": False})
+        bb.configure(**{**OFF, **backbone_options(opts), "compile": False})
         ref, gref = chunk_call(rows, True)
         bb.configure(compile={**compile_opts, "grad": True})
         t = time.perf_counter()
@@ -220,11 +229,15 @@ def main(argv: list[str] | None = None) -> dict:
         if not prepare(preset):
             return
         full = {**OFF, **opts}
+        if hasattr(s["score"], "pack_blocks"):
+            s["score"].pack_blocks = bool(full.pop("pack_blocks", False))
+        else:
+            full.pop("pack_blocks", None)
         if compiled:
             if args.check_compile_grad and "compile_grad_check" not in report:
                 report["compile_grad_check"] = compile_grad_check(preset, opts)
             full["compile"] = {**compile_opts, "grad": args.compile_grad}
-        bb.configure(**full)
+        bb.configure(**backbone_options(full))
         sync()
         t = time.perf_counter()
         if compiled:
@@ -242,7 +255,8 @@ def main(argv: list[str] | None = None) -> dict:
         sync()
         per_query = (time.perf_counter() - t) / len(queries)
         peak = torch.cuda.max_memory_allocated() / 2**30 if cuda else float("nan")
-        res = {"preset": preset, "config": name, "savings": bb.savings(), "options": {k: v for k, v in full.items()},
+        res = {"preset": preset, "config": name, "savings": {**bb.savings(), "pack_blocks": getattr(s["score"], "pack_blocks", False)},
+               "options": {k: v for k, v in full.items()},
                "n_views": s["score"].generator.n_views, "n_samples": s["score"].n_samples,
                "chunk_rows": getattr(s["score"], "chunk_rows", None), "grad_chunk_rows": getattr(s["score"], "grad_chunk_rows", None),
                "warmup_s": round(warm, 2), "s_per_query": round(per_query, 3), "rows_per_query": rows / len(queries),

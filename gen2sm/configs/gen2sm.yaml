@@ -22,6 +22,7 @@ timestep_range: [0.4, 0.43]   # fractions of the schedule of the denoiser scores
 weighting: eps         # denoiser scores' row weighting: eps (paper, official) or x0 (eps-MSE x (1 - abar) / abar)
 chunk_rows: 256        # denoiser rows per model call
 grad_chunk_rows: 32    # rows per model call with gradients (refinement keeps their activations)
+pack_blocks: false     # both directions of the two-side score in the same model calls (fewer, fuller calls: a GPU saving)
 max_memory_gb: null    # a GPU memory budget (GB, weights included): rows per call chosen to fit it, the two above as limits
 seed: 0                # every random draw (noise, generation, posterior samples)
 progress: true         # progress bars on long work

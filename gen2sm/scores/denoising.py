@@ -86,6 +86,10 @@ class DenoiserObjective(Objective):
             kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
         sample_weight: optional ``(M,)`` factor on the rows of each (noise, timestep) sample, e.g.
             the x₀-space weighting of :meth:`DenoisingScore.sample_weights` (``None``: 1).
+        pack_blocks: fill every model call with rows of consecutive blocks (e.g. both directions of
+            the two-side score in one call) instead of chunking each block on its own; equal to the
+            unpacked computation within float rounding of a different batch, and fewer, fuller calls
+            (what a GPU at small batches pays for). ``False`` keeps one block per call.
     """
 
     def __init__(
@@ -98,6 +102,7 @@ class DenoiserObjective(Objective):
         n_terms: int = 1,
         grad_chunk_rows: int | None = None,
         sample_weight: torch.Tensor | None = None,
+        pack_blocks: bool = False,
     ) -> None:
         check_positive_int(chunk_rows, "chunk_rows")
         if sample_weight is not None and tuple(sample_weight.shape) != (int(noise.shape[0]),):
@@ -112,6 +117,7 @@ class DenoiserObjective(Objective):
         self.row_loss = row_loss
         self.sample_weight = None if sample_weight is None else sample_weight.detach().double().cpu()
         self.n_terms = int(n_terms)
+        self.pack_blocks = bool(pack_blocks)
         self.rows = 0
         self.purpose = "search"
         self._stages: dict[str, DenoiserObjective] = {}
@@ -196,21 +202,44 @@ class DenoiserObjective(Objective):
         loss = torch.zeros(K, dtype=torch.float64)
         grads = [torch.zeros_like(x) for x in grad_inputs] if grad_inputs is not None else None
         step = self.grad_chunk_rows if grad_inputs is not None else self.chunk_rows
-        for block in self.blocks(el, az, dr, terms):
-            for start in range(0, len(block), step):
-                rows = torch.arange(start, min(start + step, len(block)))
-                contrib = self._chunk(block, rows, device, K)
-                if grad_inputs is not None:
-                    g = torch.autograd.grad(contrib.sum(), grad_inputs, allow_unused=True)
-                    for acc, gi in zip(grads, g):  # type: ignore[arg-type]
-                        if gi is not None:
-                            acc += gi
-                    loss += contrib.detach()
-                else:
-                    loss = loss + contrib
+        for parts in self._calls(self.blocks(el, az, dr, terms), step):
+            contrib = self._chunk(parts, device, K)
+            if grad_inputs is not None:
+                g = torch.autograd.grad(contrib.sum(), grad_inputs, allow_unused=True)
+                for acc, gi in zip(grads, g):  # type: ignore[arg-type]
+                    if gi is not None:
+                        acc += gi
+                loss += contrib.detach()
+            else:
+                loss = loss + contrib
         return loss, grads
 
-    def _chunk(self, block: RowBlock, rows: torch.Tensor, device: torch.device, K: int) -> torch.Tensor:
+    def _calls(self, blocks: list[RowBlock], step: int) -> list[list[tuple[RowBlock, torch.Tensor]]]:
+        """The model calls: each a list of ``(block, rows)`` parts of at most ``step`` rows in all —
+        one block per call, or (:attr:`pack_blocks`) consecutive blocks' rows filling every call."""
+        calls: list[list[tuple[RowBlock, torch.Tensor]]] = []
+        if not self.pack_blocks:
+            for block in blocks:
+                for start in range(0, len(block), step):
+                    calls.append([(block, torch.arange(start, min(start + step, len(block))))])
+            return calls
+        current: list[tuple[RowBlock, torch.Tensor]] = []
+        room = step
+        for block in blocks:
+            start = 0
+            while start < len(block):
+                n = min(room, len(block) - start)
+                current.append((block, torch.arange(start, start + n)))
+                start, room = start + n, room - n
+                if room == 0:
+                    calls.append(current)
+                    current, room = [], step
+        if current:
+            calls.append(current)
+        return calls
+
+    def _inputs_of(self, block: RowBlock, rows: torch.Tensor, device: torch.device) -> tuple[Any, ...]:
+        """The model inputs of ``rows`` of ``block``: ``(x_t, t, eps, cond, d_el, d_az, d_r, c_el)``."""
         sample = block.sample[rows].to(device)
         eps = self.noise.index_select(0, sample)
         t = self.timesteps.to(device).index_select(0, sample)
@@ -218,6 +247,19 @@ class DenoiserObjective(Objective):
         x_t = self.backbone.add_noise(x0, eps, t)
         cond = block.cond.select(block.cond_index[rows])
         d_el, d_az, d_r, c_el = block.pose(rows)
+        return x_t, t, eps, cond, d_el, d_az, d_r, c_el
+
+    def _chunk(self, parts: list[tuple[RowBlock, torch.Tensor]], device: torch.device, K: int) -> torch.Tensor:
+        inputs = [self._inputs_of(block, rows, device) for block, rows in parts]
+        if len({c_el is None for *_, c_el in inputs}) > 1:  # blocks with and without a condition elevation: apart
+            return sum((self._chunk([p], device, K) for p in parts), torch.zeros(K, dtype=torch.float64))
+        if len(inputs) == 1:
+            x_t, t, eps, cond, d_el, d_az, d_r, c_el = inputs[0]
+        else:
+            x_t, t, eps = (torch.cat([x[i] for x in inputs], 0) for i in range(3))
+            cond = Condition.cat([x[3] for x in inputs])
+            d_el, d_az, d_r = (torch.cat([x[i] for x in inputs], 0) for i in range(4, 7))
+            c_el = None if inputs[0][7] is None else torch.cat([x[7] for x in inputs], 0)
         cast = dict(device=device, dtype=torch.float32)
         pred = self.backbone.predict_noise(
             x_t,
@@ -228,11 +270,17 @@ class DenoiserObjective(Objective):
             d_r.to(**cast),
             None if c_el is None else c_el.to(**cast),
         )
-        per_row = self.row_loss(pred.float() - eps.float()).double().cpu()
-        if self.sample_weight is not None:
-            per_row = per_row * self.sample_weight[block.sample[rows]]
-        self.rows += int(rows.numel())
-        return torch.zeros(K, dtype=torch.float64).index_add(0, block.candidate[rows], per_row * block.weight)
+        per_row_all = self.row_loss(pred.float() - eps.float()).double().cpu()
+        out = torch.zeros(K, dtype=torch.float64)
+        offset = 0
+        for block, rows in parts:
+            per_row = per_row_all[offset : offset + rows.numel()]
+            offset += rows.numel()
+            if self.sample_weight is not None:
+                per_row = per_row * self.sample_weight[block.sample[rows]]
+            self.rows += int(rows.numel())
+            out = out.index_add(0, block.candidate[rows], per_row * block.weight)
+        return out
 
 
 class DenoisingScore(BackboneScore):
@@ -256,6 +304,12 @@ class DenoisingScore(BackboneScore):
             x̂₀): with x_t = α x₀ + σ ε an ε error δ is an x₀ error σ δ / α, so at a fixed t
             both rank candidates alike, but a sum over timesteps in ε is dominated by the low-noise
             terms, which pin x₀ down and carry little pose signal (:data:`WEIGHTINGS`).
+        pack_blocks: fill each model call with the rows of consecutive row blocks — the two-side
+            score's two directions in one call where they fit (:class:`DenoiserObjective`); equal to
+            the unpacked calls within float rounding, fewer and fuller calls (a GPU's saving at small
+            batches, e.g. a refinement's few rows; ``benchmarks/unet_savings.py --pack`` measures it:
+            1.06× and 0.99× on 2 CPU cores, where a call costs in proportion to its rows).
+            ``False`` (the default, and the paper preset's) keeps one block per call.
     """
 
     def __init__(
@@ -269,8 +323,12 @@ class DenoisingScore(BackboneScore):
         seed: int = 0,
         weighting: str = "eps",
         max_memory_gb: float | None = None,
+        pack_blocks: bool = False,
     ) -> None:
         super().__init__(reference_input=reference_input, seed=seed)
+        if not isinstance(pack_blocks, bool):
+            raise ValueError(f"pack_blocks must be True or False, got {pack_blocks!r}")
+        self.pack_blocks = pack_blocks
         if max_memory_gb is not None and (isinstance(max_memory_gb, bool) or not isinstance(max_memory_gb, (int, float))
                                           or not max_memory_gb > 0):
             raise ValueError(f"max_memory_gb must be a positive number of GB or None, got {max_memory_gb!r}")

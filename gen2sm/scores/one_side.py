@@ -68,7 +68,7 @@ class OneSideObjective(DenoiserObjective):
         noise, timesteps = score.samples(backbone, purpose)
         chunk_rows, grad_chunk_rows = score.chunk_sizes(backbone)
         super().__init__(backbone, noise, timesteps, chunk_rows, score.row_loss, n_terms=1, grad_chunk_rows=grad_chunk_rows,
-                         sample_weight=score.sample_weights(backbone, timesteps))
+                         sample_weight=score.sample_weights(backbone, timesteps), pack_blocks=score.pack_blocks)
         self.score, self.reference_cond, self.query_x0 = score, reference_cond, query_x0
         self.reference_elevation = float(reference_elevation)
         self._join_stages(purpose)

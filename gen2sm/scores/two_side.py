@@ -165,7 +165,7 @@ class TwoSideObjective(DenoiserObjective):
         chunk_rows, grad_chunk_rows = score.chunk_sizes(backbone)
         super().__init__(
             backbone, noise, timesteps, chunk_rows, score.row_loss, n_terms=views.x0.shape[0], grad_chunk_rows=grad_chunk_rows,
-            sample_weight=score.sample_weights(backbone, timesteps),
+            sample_weight=score.sample_weights(backbone, timesteps), pack_blocks=score.pack_blocks,
         )
         self.score, self.views, self.query_cond, self.query_x0 = score, views, query_cond, query_x0
         self.directions = score.directions if purpose == "search" else score.directions_refine

@@ -18,7 +18,11 @@ views and one weighting only. This refinement's steps do not depend on the loss 
    the failed step was more than :math:`\arccos(`\ ``reset_cos``\ :math:`)` away from :math:`-g_u`,
    restart the model (:math:`H \leftarrow (r / \lVert g_u\rVert) I`): a model learned from noisy
    gradients can point across the valley and keep every later step tiny;
-4. stop when the tries are spent or when :math:`r < r_{min}`.
+4. stop when the tries are spent, when :math:`r < r_{min}`, or — the early stop, ``settle`` — after
+   two tries in a row whose steps were shorter than ``settle`` degrees of arc (accepted or not): the
+   pose is settled, and the remaining tries' rows are saved. Two, not one: a quasi-Newton model
+   learned along one direction can take one short step across the valley before a long one along
+   it. ``settle = 0`` (the default) never stops early.
 
 Each try is one loss-and-gradient evaluation (the gradient at an accepted point is the next step's
 direction), and so is each start: a refinement costs at most ``starts + iterations`` evaluations of
@@ -76,6 +80,9 @@ class TrustRegionRefine(SearchStrategy):
             gradients (a finite-difference oracle's, or a few terms' with ``term_stride``) can
             otherwise point across the valley and keep every later step tiny; a good model's step
             that merely overshoots keeps its model. 0 never resets, 1 resets after every rejection.
+        settle: the early stop, degrees of arc (module docstring, 4.): stop a start after two tries in
+            a row with steps shorter than this; 0 never stops early. ``benchmarks/frontier.py``
+            measures what it saves and costs (configuration ``"light settle 0.5"``).
     """
 
     purpose = "refine"
@@ -83,7 +90,8 @@ class TrustRegionRefine(SearchStrategy):
 
     def __init__(self, iterations: int = 13, step: float = 4.0, min_step: float = 0.05, max_step: float = 8.0,
                  grow: float = 2.0, shrink: float = 0.25, starts: int = 2, term_stride: int = 2,
-                 alternative_ratio: float = 4.0, sphere_metric: bool = True, reset_cos: float = 1.0) -> None:
+                 alternative_ratio: float = 4.0, sphere_metric: bool = True, reset_cos: float = 1.0,
+                 settle: float = 0.0) -> None:
         self.iterations = check_positive_int(iterations, "iterations", integral_floats=False)
         self.term_stride = check_positive_int(term_stride, "term_stride", integral_floats=False)
         self.starts = check_positive_int(starts, "starts", integral_floats=False)
@@ -99,6 +107,9 @@ class TrustRegionRefine(SearchStrategy):
         if not 0.0 <= reset_cos <= 1.0:
             raise ValueError(f"reset_cos must be in [0, 1], got {reset_cos}")
         self.reset_cos = float(reset_cos)
+        if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not 0.0 <= settle < math.inf:
+            raise ValueError(f"settle must be a finite number of degrees >= 0 (0: no early stop), got {settle!r}")
+        self.settle = float(settle)
 
     def _terms(self, objective: SearchObjective) -> Any:
         n = int(getattr(objective, "n_terms", 1))
@@ -123,6 +134,7 @@ class TrustRegionRefine(SearchStrategy):
         H = torch.eye(2, dtype=torch.float64) * (self.step / norm)  # first step: `step` degrees, whatever the loss scale
         eye = torch.eye(2, dtype=torch.float64)
         radius = self.step
+        short = 0  # consecutive tries whose step was shorter than `settle` (the early stop)
         for k in range(tries):
             if radius < self.min_step:
                 break
@@ -144,6 +156,7 @@ class TrustRegionRefine(SearchStrategy):
             if sy > 1e-12 * float(s_u.norm()) * float(y.norm()):  # BFGS update of the inverse Hessian, from every try
                 rho = 1.0 / sy
                 H = (eye - rho * torch.outer(s_u, y)) @ H @ (eye - rho * torch.outer(y, s_u)) + rho * torch.outer(s_u, s_u)
+            short = short + 1 if float(s_u.norm()) < self.settle else 0
             if f_new < f:
                 el, az, f, gu = e_new, a_new, f_new, gu_new
                 radius = min(radius * self.grow, self.max_step)
@@ -153,6 +166,8 @@ class TrustRegionRefine(SearchStrategy):
                 # next try steps down the gradient by the narrowed radius)
                 if self.reset_cos >= 1.0 or -float(p @ gu) < self.reset_cos * float(p.norm()) * float(gu.norm()):
                     H = eye * (radius / max(float(gu.norm()), 1e-300))
+            if short >= 2:  # the early stop: two short steps in a row, the pose is settled
+                break
         return el, az, f, used
 
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:

@@ -190,3 +190,10 @@ def test_photos_benchmark_puts_masks_and_baselines_side_by_side_and_resumes(caps
     # the pairs are fixed by the seed: one query per band, in order
     made = photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)
     assert [k for _, k in made] == ["noise"] * 3 and made == photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)
+
+
+def test_unet_savings_pack_table(capsys):
+    load("unet_savings").main(["--pack", "--size", "tiny", "--repeats", "1", "--views", "4"])
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines() if line.startswith(("search ", "refine "))}
+    assert rows["search"][1:3] == ["8", "2/1"] and rows["refine"][1:3] == ["4", "2/1"]  # rows, calls plain/packed
+    assert all(float(r[-1]) < 1e-5 for r in rows.values())  # packed equals plain

@@ -162,7 +162,32 @@ def test_a_rejected_step_close_to_steepest_descent_keeps_the_model():
     assert paths[0] == paths[1] == paths[2] != paths[3]
 
 
+def test_the_early_stop_saves_tries_once_the_pose_is_settled():
+    f = Quadratic(e0=33.3, a0=101.7, a=1e-4, b=3e-4)
+    plain = single_start_trust(iterations=20, min_step=1e-4).run(f, Candidate(30.0, 97.0))
+    early = single_start_trust(iterations=20, min_step=1e-4, settle=0.5).run(f, Candidate(30.0, 97.0))
+    path = lambda r: [(e.elevation, e.azimuth, e.loss) for e in r.trace]  # noqa: E731
+    assert len(early.trace) < len(plain.trace) and early.rows < plain.rows
+    assert path(early) == path(plain)[: len(early.trace)]  # the same tries until it stops
+    # it stops where the model's next step is under 0.5 degrees of arc: the pose is that close to the minimum
+    c = math.cos(math.radians(33.3))
+    assert math.hypot(early.elevation - 33.3, c * (early.azimuth - 101.7)) < 0.5
+    assert plain.elevation == pytest.approx(33.3, abs=1e-2) and plain.azimuth == pytest.approx(101.7, abs=1e-2)
+
+
+def test_one_short_step_does_not_stop_it():
+    # the model learned along the azimuth takes one 0.3-degree step across the valley, then a 1.8-degree
+    # one along it: a settle of 0.5 must not stop after the first
+    f = Quadratic(e0=33.3, a0=101.7, a=1e-4, b=3e-4)
+    res = single_start_trust(iterations=20, min_step=1e-4, settle=0.5).run(f, Candidate(30.0, 97.0))
+    steps = [math.hypot(b.elevation - a.elevation, b.azimuth - a.azimuth) for a, b in zip(res.trace, res.trace[1:])]
+    assert any(s < 0.5 for s in steps[:-2]) and res.elevation == pytest.approx(33.3, abs=0.1)
+
+
 def test_bad_settings():
+    for bad in (-0.1, math.inf, True, "1"):
+        with pytest.raises(ValueError, match="settle must be a finite number"):
+            TrustRegionRefine(settle=bad)
     with pytest.raises(ValueError, match="min_step <= step <= max_step"):
         TrustRegionRefine(step=10.0, max_step=5.0)
     with pytest.raises(ValueError, match="starts must be a positive integer"):

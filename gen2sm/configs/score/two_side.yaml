@@ -12,6 +12,7 @@ score:
   chunk_rows: ${chunk_rows}
   grad_chunk_rows: ${grad_chunk_rows}
   max_memory_gb: ${max_memory_gb}
+  pack_blocks: ${pack_blocks}
   reference_input: generation
   seed: ${seed}
   encode_batch: 16

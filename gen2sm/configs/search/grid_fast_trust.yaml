@@ -22,3 +22,4 @@ strategies:
     alternative_ratio: 4.0
     sphere_metric: true
     reset_cos: 1.0
+    settle: 0.0   # early stop after two tries in a row with steps under this many degrees (0: never)
