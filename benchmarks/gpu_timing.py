@@ -73,6 +73,8 @@ SCORE_OPTIONS = ("pack_blocks",)
 def backbone_options(opts: dict) -> dict:
     """``opts`` without the score's options (what ``Zero123Backbone.configure`` takes)."""
     return {k: v for k, v in opts.items() if k not in SCORE_OPTIONS}
+
+
 COMPILED = {"compile": {"compile": True}, "all": {**EAGER["eager_all"], "compile": True}}
 DEFAULT_OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "gpu_timing.json")
 
