@@ -197,3 +197,22 @@ def test_unet_savings_pack_table(capsys):
     rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines() if line.startswith(("search ", "refine "))}
     assert rows["search"][1:3] == ["8", "2/1"] and rows["refine"][1:3] == ["4", "2/1"]  # rows, calls plain/packed
     assert all(float(r[-1]) < 1e-5 for r in rows.values())  # packed equals plain
+
+
+def test_loss_probe_refuses_a_pair_outside_the_set():
+    with pytest.raises(SystemExit) as exc:
+        load("loss_probe").main(["--objects", "procedural:0", "--queries", "2", "--pair", "2"])
+    assert exc.value.code == 2
+
+
+def test_loss_probe_runs(capsys):
+    pytest.importorskip("pyrender")
+    out = load("loss_probe").main(
+        ["--objects", "procedural:0", "--queries", "1", "--pair", "0", "--coarse", "--scan-roll", "0", "--scan-step", "90", "--",
+         "n_views=4", "score=one_side", "roll=grid", "roll.range=[0,15]", "roll.iterations=1", "roll.extra_iterations=0",
+         "roll.popsize=2", "roll.keep=1"])
+    assert [c["deroll"] for c in out["coarse"]] == [0.0, 15.0]
+    assert all(np.isfinite(out[k]["loss"]) and out[k]["loss"] >= 0 for k in ("estimate", "truth"))
+    (scan,) = out["scan"].values()
+    assert [a for a, _ in scan] == [0.0, 90.0, 180.0, 270.0]
+    assert "loss along azimuth" in capsys.readouterr().out

@@ -1,0 +1,131 @@
+"""Why one pair failed: the loss at the truth and at the estimate, per coarse roll, and along azimuth.
+
+For pair ``--pair`` of the same pair set as ``benchmarks/oracle_accuracy.py`` (the same ``--objects``,
+``--queries``, ``--seed`` and ranges) with the oracle backbone, it prints
+
+1. the estimate (elevation, azimuth relative to the reference, query roll) and the search-stage loss
+   there, and the loss at the truth: the looked-at viewpoint of the query turned upright
+   (``View.rolled(-roll)``) relative to the looked-at reference — lower at the truth than at the
+   estimate means the search missed it, higher means the loss itself is wrong there;
+2. with ``--coarse``: for every coarse roll of the roll search (``roll=grid``), the viewpoint search's
+   coarse stage alone — its best viewpoint, loss and other basins — and the loss at the truth's
+   viewpoint at that roll (does the grid see the true basin?);
+3. with ``--scan-roll RHO``: the loss along azimuth every ``--scan-step`` degrees at
+   ``--scan-elevations`` (default: the truth's), the query de-rolled by ``RHO``.
+
+Example (the 83.8° miss of ``benchmarks/results/roll/``)::
+
+    python benchmarks/loss_probe.py --seed 32 --pair 0 --coarse --scan-roll -30 \\
+        --objects pybullet:random_urdfs/641/641.obj pybullet:random_urdfs/642/642.obj \\
+        pybullet:random_urdfs/643/643.obj procedural:770003 \\
+        -- n_views=16 backbone.latent_scale=0.1 score=one_side roll=grid search.strategies.grid.schedule=sphere
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from gen2sm import Gen2SM, load_view  # noqa: E402
+from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
+from gen2sm.search.base import Candidate, SearchStrategy  # noqa: E402
+
+
+def _object(name: str) -> str:
+    from gen2sm.data.meshes import pybullet_path
+
+    return pybullet_path(name.split(":", 1)[1]) if name.startswith("pybullet:") else name
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    overrides: list[str] = []
+    if "--" in argv:
+        i = argv.index("--")
+        argv, overrides = argv[:i], argv[i + 1:]
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="light")
+    p.add_argument("--objects", nargs="+", required=True)
+    p.add_argument("--queries", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--reference-elevation", type=float, nargs=2, default=(5.0, 45.0))
+    p.add_argument("--query-elevation", type=float, nargs=2, default=(-45.0, 75.0))
+    p.add_argument("--query-roll", type=float, nargs=2, default=(-45.0, 45.0))
+    p.add_argument("--pair", type=int, required=True, help="index of the pair in the set (0-based, the table's order)")
+    p.add_argument("--coarse", action="store_true", help="the coarse stage at every coarse roll")
+    p.add_argument("--scan-roll", type=float, default=None, help="scan the loss along azimuth with the query de-rolled by this")
+    p.add_argument("--scan-elevations", type=float, nargs="+", default=None)
+    p.add_argument("--scan-step", type=float, default=7.5)
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    pairs = synthetic_pairs([_object(o) for o in args.objects], args.queries, seed=args.seed,
+                            reference_elevation=tuple(args.reference_elevation), query_elevation=tuple(args.query_elevation),
+                            query_roll=tuple(args.query_roll))
+    if not 0 <= args.pair < len(pairs):
+        p.error(f"--pair must be in [0, {len(pairs)}): the set has {len(pairs)} pairs")
+    pair = pairs[args.pair]
+    est = Gen2SM.from_config(args.preset, ["backbone=oracle", f"backbone.mesh={pair.object}", "progress=false", *overrides])
+    renderer = est.backbone.renderer
+    reference = load_view(renderer.render(*pair.reference))
+    reference = reference.with_elevation(reference.meta["looked_at_viewpoint"]["elevation"])
+    state = est.prepare_reference(reference)
+    query = load_view(renderer.render(*pair.query, roll=pair.query_roll))
+    pose = est.estimate(state, query)
+    upright = query.rolled(-pair.query_roll).meta["looked_at_viewpoint"]
+    truth = (float(upright["elevation"]), (float(upright["azimuth"]) - float(reference.meta["looked_at_viewpoint"]["azimuth"])) % 360.0)
+    t = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
+
+    def objective(rho: float):
+        return SearchStrategy.stage_of(est.score.objective(est.backbone, state, query.rolled(rho)), "search")
+
+    def loss(rho: float, el: float, az: float) -> float:
+        with torch.no_grad():
+            return float(objective(rho)(t(el), t(az)).reshape(-1)[0])
+
+    out: dict = {"pair": args.pair, "object": pair.object, "query": list(pair.query), "query_roll": pair.query_roll}
+    out["estimate"] = {"elevation": pose.elevation, "azimuth": pose.azimuth, "roll": pose.roll,
+                       "loss": loss(-pose.roll, pose.elevation, pose.azimuth)}
+    out["truth"] = {"elevation": truth[0], "azimuth": truth[1], "roll": pair.query_roll, "loss": loss(-pair.query_roll, *truth)}
+    print(f"pair {args.pair}: {pair.object}, query {tuple(round(v, 1) for v in pair.query)}, roll {pair.query_roll:.1f}")
+    for k in ("estimate", "truth"):
+        e = out[k]
+        print(f"  {k:<8} elevation {e['elevation']:7.2f}  azimuth {e['azimuth']:7.2f}  roll {e['roll']:7.2f}  loss {e['loss']:.4g}")
+    if args.coarse:
+        if est.roll is None:
+            p.error("--coarse needs roll=grid among the overrides")
+        coarse = est.search.strategies[0] if hasattr(est.search, "strategies") else est.search
+        out["coarse"] = []
+        print("  coarse stage per coarse de-roll:")
+        for rho in est.roll.coarse_rolls:
+            f = objective(rho)
+            r = coarse.run(f, Candidate(None), est.bounds)
+            with torch.no_grad():
+                at_truth = float(f(t(truth[0]), t(truth[1])).reshape(-1)[0])
+            out["coarse"].append({"deroll": rho, "elevation": r.elevation, "azimuth": r.azimuth, "loss": r.loss,
+                                  "alternatives": [list(a) for a in r.alternatives], "loss_at_truth_viewpoint": at_truth})
+            print(f"    de-roll {rho:+6.1f}: best ({r.elevation:6.1f}, {r.azimuth:6.1f}) loss {r.loss:.3g}; other basins "
+                  f"{[(round(e, 1), round(a, 1)) for e, a in r.alternatives]}; at the truth's viewpoint {at_truth:.3g}")
+    if args.scan_roll is not None:
+        f = objective(args.scan_roll)
+        azimuths = np.arange(0.0, 360.0, args.scan_step)
+        out["scan"] = {}
+        print(f"  loss along azimuth, de-roll {args.scan_roll:+.1f}:")
+        for el in args.scan_elevations or [truth[0]]:
+            with torch.no_grad():
+                v = f(torch.full((len(azimuths),), float(el), dtype=torch.float64), torch.tensor(azimuths, dtype=torch.float64))
+            v = torch.as_tensor(v).double().numpy()
+            out["scan"][float(el)] = [[float(a), float(x)] for a, x in zip(azimuths, v)]
+            print(f"    elevation {el:6.1f}: " + " ".join(f"{a:g}:{x:.2g}" for a, x in zip(azimuths, v)))
+    return out
+
+
+if __name__ == "__main__":
+    main()
