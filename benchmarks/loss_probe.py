@@ -38,12 +38,6 @@ from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
 from gen2sm.search.base import Candidate, SearchStrategy  # noqa: E402
 
 
-def _object(name: str) -> str:
-    from gen2sm.data.meshes import pybullet_path
-
-    return pybullet_path(name.split(":", 1)[1]) if name.startswith("pybullet:") else name
-
-
 def main(argv: list[str] | None = None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
     overrides: list[str] = []
@@ -66,7 +60,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=2)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    pairs = synthetic_pairs([_object(o) for o in args.objects], args.queries, seed=args.seed,
+    # object names as given: the oracle's load_mesh resolves "pybullet:PATH" and "procedural:SEED"
+    pairs = synthetic_pairs(list(args.objects), args.queries, seed=args.seed,
                             reference_elevation=tuple(args.reference_elevation), query_elevation=tuple(args.query_elevation),
                             query_roll=tuple(args.query_roll))
     if not 0 <= args.pair < len(pairs):
@@ -86,9 +81,13 @@ def main(argv: list[str] | None = None) -> dict:
     def objective(rho: float):
         return SearchStrategy.stage_of(est.score.objective(est.backbone, state, query.rolled(rho)), "search")
 
-    def loss(rho: float, el: float, az: float) -> float:
+    def value(f, el: float, az: float) -> float:
+        """The loss of ``f`` at one viewpoint."""
         with torch.no_grad():
-            return float(objective(rho)(t(el), t(az)).reshape(-1)[0])
+            return float(torch.as_tensor(f(t(el), t(az))).reshape(-1)[0])
+
+    def loss(rho: float, el: float, az: float) -> float:
+        return value(objective(rho), el, az)
 
     out: dict = {"pair": args.pair, "object": pair.object, "query": list(pair.query), "query_roll": pair.query_roll}
     out["estimate"] = {"elevation": pose.elevation, "azimuth": pose.azimuth, "roll": pose.roll,
@@ -107,8 +106,7 @@ def main(argv: list[str] | None = None) -> dict:
         for rho in est.roll.coarse_rolls:
             f = objective(rho)
             r = coarse.run(f, Candidate(None), est.bounds)
-            with torch.no_grad():
-                at_truth = float(f(t(truth[0]), t(truth[1])).reshape(-1)[0])
+            at_truth = value(f, *truth)
             out["coarse"].append({"deroll": rho, "elevation": r.elevation, "azimuth": r.azimuth, "loss": r.loss,
                                   "alternatives": [list(a) for a in r.alternatives], "loss_at_truth_viewpoint": at_truth})
             print(f"    de-roll {rho:+6.1f}: best ({r.elevation:6.1f}, {r.azimuth:6.1f}) loss {r.loss:.3g}; other basins "
