@@ -1,7 +1,9 @@
 r"""``essential``: two-view feature matching and an essential matrix, no weights (the classical baseline).
 
-Matches between the two images come from a :mod:`gen2sm.matching` plugin (SIFT by default, LoFTR
-from a local file), kept where both ends are on the object: by default the prepared (look-at
+Matches between the two images come from a :mod:`gen2sm.matching` plugin (by default ``"sift+flow"``:
+SIFT keypoints and dense forward–backward consistent optical flow, which a plainly textured object
+needs — SIFT alone finds a few dozen matches on it — and which drops out at large viewpoint changes,
+:mod:`gen2sm.matching.flow`; or LoFTR from a local file), kept where both ends are on the object: by default the prepared (look-at
 warped) images, which frame the object in all their pixels, or the full-resolution images inside
 their masks (``images="original"``, :attr:`gen2sm.images.View.original`). Each image's pixels are normalised by its camera's intrinsics, OpenCV's
 ``findEssentialMat`` (RANSAC, ``threshold`` in normalised units of ``ransac_px`` pixels) and
@@ -30,8 +32,11 @@ class EssentialInitializer(Initializer):
     """Feature matches + essential matrix (module docstring).
 
     Args:
-        matcher: a :mod:`gen2sm.matching` name or matcher (default SIFT).
-        matcher_options: the matcher's keyword arguments.
+        matcher: a :mod:`gen2sm.matching` name or matcher (default ``"sift+flow"``; ``"sift"`` was the
+            default before: on held-out renders under a 40° change its median error was 12.4–13.7°
+            against 5.3–6.4° for the union, ``benchmarks/photos.py``).
+        matcher_options: the matcher's keyword arguments (for a union, one mapping per part keyed by
+            its name: ``{"flow": {"min_coverage": 0.3}}``).
         min_matches: fewer foreground matches are refused.
         min_inliers: fewer RANSAC inliers are refused.
         ransac_px: RANSAC's threshold, pixels of the prepared image.
@@ -53,12 +58,12 @@ class EssentialInitializer(Initializer):
 
     @property
     def license(self) -> str:  # type: ignore[override]
-        """No weights with SIFT; else the matcher's weights' licence."""
-        if self.matcher.name == "sift":
-            return "n/a (no weights: OpenCV SIFT and RANSAC)"
+        """No weights with SIFT and flow; else the matcher's weights' licence."""
+        if set(self.matcher.name.split("+")) <= {"sift", "flow"}:
+            return "n/a (no weights: OpenCV SIFT, DIS optical flow and RANSAC)"
         return f"the {self.matcher.name} matcher's weights' licence (LoFTR's: Apache-2.0)"
 
-    def __init__(self, matcher: Any = "sift", matcher_options: dict | None = None, min_matches: int = 12, min_inliers: int = 10,
+    def __init__(self, matcher: Any = "sift+flow", matcher_options: dict | None = None, min_matches: int = 12, min_inliers: int = 10,
                  ransac_px: float = 1.0, confidence: float = 0.999, homography_share: float = 0.95, images: str = "prepared") -> None:
         if images not in ("prepared", "original"):
             raise ValueError(f"images must be 'prepared' or 'original', got {images!r}")

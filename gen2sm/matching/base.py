@@ -17,7 +17,7 @@ import torch
 __all__ = ["MATCHERS", "Matcher", "Matches", "to_uint8", "foreground", "on_mask"]
 
 #: matcher names accepted by :func:`gen2sm.matching.build_matcher` (the ``matcher=`` option of the elevation estimator)
-MATCHERS = ("sift", "loftr")
+MATCHERS = ("sift", "loftr", "flow")
 
 
 @dataclasses.dataclass

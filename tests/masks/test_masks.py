@@ -56,6 +56,75 @@ def test_grabcut_is_deterministic_and_keeps_the_resolution():
     assert GrabCutMasker()(big).shape == (480, 480)
 
 
+def _scene(size, objects, seed=0):
+    """A noisy image: a background colour and filled ``(colour, mask)`` layers in order (later ones in front)."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((size, size, 3), np.float64)
+    img[:] = (40, 120, 200)
+    for colour, m in objects:
+        img[m] = colour
+    return np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+
+
+def test_grabcut_separates_the_object_from_a_salient_subject_behind_it():
+    # a portrait-like background: a large subject (a disc touching the bottom, unlike the border's colour)
+    # with the object in front of it; the border seed takes both, a centred box only the object
+    yy, xx = np.mgrid[:160, :160]
+    subject = ((yy - 110) ** 2 + (xx - 80) ** 2 <= 70**2)
+    obj = (np.abs(yy - 80) <= 22) & (np.abs(xx - 80) <= 18)
+    img = _scene(160, [((200, 170, 140), subject), ((150, 40, 160), obj)])
+    masker = GrabCutMasker()
+    border_only = GrabCutMasker(boxes=())(img)
+    assert _iou(border_only, obj) < 0.5  # the subject is taken with the object
+    found = masker(img)
+    assert _iou(found, obj) > 0.9
+    candidates = masker.candidates(img)
+    assert candidates[0][0] is None and [c for c, _ in candidates[1:]] == list(masker.boxes)
+
+
+def test_grabcut_keeps_the_whole_object_when_the_boxes_would_cut_it():
+    # an object larger than the tightest boxes, with a part coloured like the background: the boxes cut
+    # it, the border seed does not, and its candidate is kept (no box beats it by prefer_border_by)
+    yy, xx = np.mgrid[:160, :160]
+    body = (np.abs(yy - 80) <= 55) & (np.abs(xx - 80) <= 60)
+    part = body & (xx > 118)
+    img = _scene(160, [((170, 60, 60), body), ((60, 150, 60), part)], seed=1)
+    found = GrabCutMasker()(img)
+    assert _iou(found, body) > 0.95
+    tight = GrabCutMasker(boxes=(0.34,), prefer_border_by=10.0).candidates(img)[1][1]
+    assert _iou(tight, body) < _iou(found, body)  # what keeping the border seed saved
+
+
+def test_separation_scores_a_mask_by_its_surroundings():
+    from gen2sm.masks.grabcut import separation
+
+    img = _scene(80, [((230, 230, 230), _disc(80, 80, 40, 40, 20))])
+    exact = separation(img, _disc(80, 80, 40, 40, 20))
+    assert exact > 0.9 and separation(img, _disc(80, 80, 40, 55, 20)) < exact - 0.3
+    assert separation(img, np.ones((80, 80), bool)) == -1.0  # no outside band
+    for bad in ({"boxes": (0.5,)}, {"ring": 0.0}, {"prefer_border_by": -1.0}):
+        with pytest.raises(ValueError):
+            GrabCutMasker(**bad)
+
+
+def test_grabcut_on_the_photo_background_beats_the_border_seed_alone():
+    # held-out objects on crops of the portrait (the hard background: benchmarks/masks.py measures 40 of them)
+    pytest.importorskip("pyrender")
+    from gen2sm.data.synthetic import Renderer, procedural_object
+
+    rng, found, border = np.random.default_rng(11), [], []
+    for s in range(910050, 910058):
+        with Renderer(procedural_object(s), size=128) as renderer:
+            r = renderer.render(rng.uniform(0, 50), rng.uniform(0, 360))
+        img = composite(r, textured_background("photo", rng, 128))
+        found.append(_iou(GrabCutMasker()(img), r.mask))
+        try:
+            border.append(_iou(GrabCutMasker(boxes=())(img), r.mask))
+        except MaskRefused:
+            border.append(0.0)
+    assert np.mean(found) >= 0.7 and np.mean(found) > np.mean(border) + 0.05, (np.round(found, 2), np.round(border, 2))
+
+
 def _disc(h, w, cy, cx, r):
     yy, xx = np.mgrid[:h, :w]
     return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r

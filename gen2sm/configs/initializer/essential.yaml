@@ -3,7 +3,8 @@
 # from it instead when its inlier share reaches C). Refused (recorded, the search runs as without it)
 # when the two images do not determine the geometry.
 _target_: gen2sm.initializers.EssentialInitializer
-matcher: sift          # or loftr with matcher_options.weights=FILE (a local file, never downloaded)
+matcher: sift+flow     # SIFT keypoints + dense optical flow (no weights); or sift, flow, or loftr with
+                       # matcher_options.weights=FILE (a local file, never downloaded; loftr+flow: matcher_options.loftr.weights)
 matcher_options: {}
 min_matches: 12
 min_inliers: 10
