@@ -18,7 +18,8 @@ before any result. Rows, each on the same pairs:
   a refusal is a miss), and ``essential, true mask`` on the images with their true masks;
 * ``two-side + essential`` — the auto-mask two-side run with ``initializer=essential``, starting
   from its proposal without the coarse grid when its inlier share reaches ``--skip-when-confident``
-  (rows saved), else adding it to the coarse round;
+  (rows saved), else adding it to the coarse round (``--matcher``: the matcher of both essential
+  rows, default ``sift+flow``);
 * ``random azimuth`` (at the true elevation, as the search knows it) and ``no change``.
 
 For each row it prints acc@15, acc@30, the median error, the refusals, rows and seconds per pair,
@@ -113,10 +114,10 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
     track = ["backbone=oracle", f"backbone.mesh={obj}", f"backbone.degradation={args.strength:g}", "backbone.resolution=16",
              "backbone.render_size=64", "backbone.latent_scale=0.05", "progress=false", *args.overrides]
     plain = Gen2SM.from_config(args.preset, track)
-    started = Gen2SM.from_config(args.preset, [*track, "initializer=essential",
+    started = Gen2SM.from_config(args.preset, [*track, "initializer=essential", f"initializer.matcher={args.matcher}",
                                                f"search.strategies.grid.skip_when_confident={args.skip_when_confident}"],
                                  backbone=plain.backbone)
-    essential = InitializerEstimator(EssentialInitializer())
+    essential = InitializerEstimator(EssentialInitializer(matcher=args.matcher))
     kind = group[0][1]
     rng = np.random.default_rng([args.seed, int(obj.split(":")[-1])])
     out: dict[str, list[dict]] = {r: [] for r in rows}
@@ -235,6 +236,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--preset", default="fast")
     p.add_argument("--strength", type=float, default=1.0, help="the oracle's degradation s")
     p.add_argument("--skip-when-confident", type=float, default=0.6)
+    p.add_argument("--matcher", default="sift+flow", help="the essential rows' matcher (gen2sm.matching: sift, flow, sift+flow)")
     p.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     p.add_argument("--seed", type=int, default=30)
     p.add_argument("--threads", type=int, default=2)
@@ -287,7 +289,7 @@ def main(argv: list[str] | None = None) -> dict:
     results.update(baselines(base, args.bands))
     text = table(results, args.bands)
     meta = {"objects": args.objects, "queries": args.queries, "first": args.first, "bands": args.bands, "size": args.size,
-            "preset": args.preset, "strength": args.strength, "skip_when_confident": args.skip_when_confident, "seed": args.seed,
+            "preset": args.preset, "strength": args.strength, "skip_when_confident": args.skip_when_confident, "matcher": args.matcher, "seed": args.seed,
             "overrides": args.overrides}
     (out / "results.json").write_text(json.dumps({"meta": meta, "summary": results, "pairs": every}, indent=1))
     (out / "table.md").write_text(text)

@@ -1,4 +1,4 @@
-"""Feature matchers between two images (used by the One-2-3-45 elevation estimator).
+"""Feature matchers between two images (used by the One-2-3-45 elevation estimator and the essential initializer).
 
 ``base.py`` (the :class:`Matcher` interface, :class:`Matches`), and one file per matcher:
 ``sift.py`` (OpenCV SIFT + Lowe's ratio test, no weights, the default), ``loftr.py`` (kornia's

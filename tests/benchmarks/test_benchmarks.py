@@ -190,6 +190,11 @@ def test_photos_benchmark_puts_masks_and_baselines_side_by_side_and_resumes(caps
     # the pairs are fixed by the seed: one query per band, in order
     made = photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)
     assert [k for _, k in made] == ["noise"] * 3 and made == photos.photo_pairs(["procedural:1"], 3, [0.0, 40.0, 90.0, 180.0], 0)
+    # the essential rows' matcher is recorded (default SIFT + flow) and can be chosen
+    assert json.loads((tmp_path / "results.json").read_text())["meta"]["matcher"] == "sift+flow"
+    photos.main(["--objects", "1", "--queries", "2", "--size", "128", "--threads", "1", "--out", str(tmp_path / "sift"),
+                 "--rows", "essential", "--matcher", "sift", "n_views=2"])
+    assert json.loads((tmp_path / "sift" / "results.json").read_text())["meta"]["matcher"] == "sift"
 
 
 def test_unet_savings_pack_table(capsys):

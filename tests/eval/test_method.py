@@ -33,7 +33,7 @@ def test_essential_alone_writes_every_pair_with_refusals_as_misses(dataset, tmp_
     rows = _lines(out)
     header, pairs = rows[0], rows[1:]
     assert header["settings"]["method"] == "essential" and header["model"]["initializer"]["name"] == "essential"
-    assert header["licenses"] == {"initializer": "n/a (no weights: OpenCV SIFT and RANSAC)"}
+    assert header["licenses"] == {"initializer": "n/a (no weights: OpenCV SIFT, DIS optical flow and RANSAC)"}
     assert [pair_key(r) for r in pairs] == [pair_key(p) for p in read_pairs(dataset)]  # every pair, none skipped
     selfs = [r for r in pairs if r["reference_index"] == r["query_index"]]
     assert selfs and all(r.get("refused") is None and r["rotation_error"] < 0.5 for r in selfs)  # the homography's identity

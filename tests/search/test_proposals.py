@@ -81,7 +81,7 @@ def test_the_estimator_records_proposals_and_refusals_and_refuses_a_search_witho
     est = Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "progress=false"])
     with Renderer(load_mesh("procedural:3"), size=64) as r:
         save_render(r.render(30.0, 0.0), tmp_path / "ref.png")
-        save_render(r.render(35.0, 20.0), tmp_path / "other.png")
+        save_render(r.render(35.0, 160.0), tmp_path / "other.png")
     from gen2sm.images import load_view
 
     state = est.prepare_reference(tmp_path / "ref.png", elevation=30.0)
@@ -92,7 +92,7 @@ def test_the_estimator_records_proposals_and_refusals_and_refuses_a_search_witho
     (p,) = rec["proposals"]
     assert p["elevation"] == pytest.approx(30.0, abs=1e-6) and p["azimuth"] % 360 == pytest.approx(0.0, abs=1e-6) and p["confidence"] == 1.0
     assert sum(e.stage == "grid:coarse" for e in pose.trace) == 3 * 8  # (30, 0) is a grid point already: nothing added
-    # too few matches at 64 px and a 20 degree change: refused, recorded, and the search runs as without it
+    # too few matches at 64 px and a 160 degree change (the flow drops out): refused, recorded, and the search runs as without it
     other = est.estimate(state, load_view(tmp_path / "other.png", elevation=35.0))
     assert "fewer than 12" in other.initializer["refused"] and other.initializer["proposals"] == [] and other.refused is None
     assert math.isfinite(other.elevation) and sum(e.stage == "grid:coarse" for e in other.trace) == 3 * 8
