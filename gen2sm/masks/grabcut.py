@@ -130,8 +130,9 @@ class GrabCutMasker(Masker):
         return cv2.morphologyEx(cv2.morphologyEx(m, cv2.MORPH_OPEN, k), cv2.MORPH_CLOSE, k).astype(bool)
 
     def candidates(self, rgb: np.ndarray) -> list[tuple[float | None, np.ndarray]]:
-        """``(box inset or None for the border seed, candidate)`` for each seed, at the shrunk resolution
-        (each candidate its largest component; seeds that found nothing are left out)."""
+        """``(box inset or None for the border seed, candidate (H, W) bool)`` for each seed of an ``(H, W, 3)``
+        uint8 image, at its resolution (:meth:`segment` passes the shrunk photo); each candidate is its
+        largest component, and seeds that found under 20 pixels are left out."""
         h, w = rgb.shape[:2]
         bgr = np.ascontiguousarray(rgb[..., ::-1])
         b = max(1, int(round(self.border * min(h, w))))

@@ -11,7 +11,8 @@ the first's for the flow; the ends are given in its own pixels). Its confidence 
 
 Flow is a small-motion method: at a large viewpoint change it still returns a smooth field, which
 an essential matrix may fit well and wrongly. Its **coverage** — the share of the samples kept —
-drops there (on held-out renders: 0.27–0.95 under a 27° change, under 0.13 beyond 40°), so when it
+drops there (on textured renders, from most of the object at a few degrees to a few percent beyond
+a 40° change), so when it
 is under ``min_coverage`` the matcher returns no matches at all (the flow is not trusted), and a
 :class:`gen2sm.matching.UnionMatcher` of SIFT and flow (``"sift+flow"``, the essential
 initializer's default) falls back to SIFT's keypoints.
