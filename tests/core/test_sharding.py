@@ -19,10 +19,12 @@ candidates, so their candidate branch is bit-identical.
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -380,8 +382,16 @@ WORKER = textwrap.dedent("""
     if rank == 1:  # one process's values, while rank 0 writes
         result["single"] = run(est.score.objective(est.backbone, state, query))
     torch.save(result, f"{folder}/rank{rank}.pt")
+    # no rank tears its group down while another still runs: a peer's early exit once aborted the other one in gloo's
+    # teardown (SIGABRT, "terminate called without an active exception", in CI on a busy machine)
+    dist.barrier()
+    open(f"{folder}/done{rank}", "w").close()
     dist.destroy_process_group()
 """)
+
+
+#: what a process prints when a C++ thread of gloo's is still joinable at teardown (torch's, seen once in CI)
+TEARDOWN_ABORT = "terminate called without an active exception"
 
 
 def _env():
@@ -405,9 +415,13 @@ def _close(got, want, key):
 def test_two_gloo_processes_give_one_process_losses_gradients_and_rows(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(r), "2", str(tmp_path), *TINY], env=_env(),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for r in range(2)]
-    for p in procs:
+    for rank, p in enumerate(procs):
         _, err = p.communicate(timeout=300)
-        assert p.returncode == 0, err[-3000:]
+        if p.returncode == -signal.SIGABRT and err.strip().endswith(TEARDOWN_ABORT) and (tmp_path / f"done{rank}").exists():
+            warnings.warn(f"rank {rank} aborted in gloo's teardown after its work was done and saved: {TEARDOWN_ABORT}")
+            continue  # torch's teardown, not what this test checks: the saved values are still compared below
+        assert p.returncode == 0, f"rank {rank} exited with {p.returncode} (results written: " \
+            f"{sorted(f.name for f in tmp_path.glob('rank*.pt'))}):\n{err[-3000:]}"
     r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(2))
     assert r0["branches"] == r1["branches"] == {"candidates": 2, "terms": 2, "rank0": 1}
     one = r1["single"]
