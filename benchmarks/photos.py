@@ -22,7 +22,9 @@ before any result. Rows, each on the same pairs:
   rows, default ``sift+flow``);
 * ``random azimuth`` (at the true elevation, as the search knows it) and ``no change``.
 
-For each row it prints acc@15, acc@30, the median error, the refusals, rows and seconds per pair,
+For each row it prints acc@15, acc@30, the median error, the refusals, rows and seconds per pair, the
+masks' IoU with the true masks (per pair the worse of its two, averaged; each pair's two values are
+in ``results.json`` as ``mask_iou``: reference, query),
 overall and per viewpoint-change band, and writes ``results.json``/``table.md`` to ``--out``;
 per-pair results go to ``--out/runs/<row>[.<k>of<n>].json`` after every object (``--shard K/N``
 splits the objects over processes; a rerun resumes). Example (the README's figures)::
@@ -88,13 +90,15 @@ def _change(pair: SyntheticPair) -> float:
 
 
 def _view(renderer, viewpoint, background: np.ndarray, mask: str):
-    """A composited render loaded with the true mask or ``mask="auto"`` (raises MaskRefused), the true elevation given."""
+    """``(view, IoU of its mask with the true one)``: a composited render loaded with the true mask or ``mask="auto"``
+    (raises MaskRefused), the true elevation given."""
     from gen2sm.images import load_view
 
     render = renderer.render(*viewpoint)
     photo = dataclasses.replace(render, image=composite(render, background))
     view = load_view(photo, mask=render.mask if mask == "true" else "auto")
-    return view.with_elevation(view.meta["looked_at_viewpoint"]["elevation"])
+    used, true = np.asarray(view.original["mask"], bool), np.asarray(render.mask, bool)
+    return view.with_elevation(view.meta["looked_at_viewpoint"]["elevation"]), float((used & true).sum() / max(1, (used | true).sum()))
 
 
 def _row_setups(plain, essential, started) -> tuple:
@@ -124,10 +128,10 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
     with Renderer(load_mesh(obj), size=args.size) as renderer:
         backgrounds = [textured_background(kind, rng, args.size) for _ in range(1 + len(group))]
         ref_vp = group[0][0].reference
-        refs = {}
+        refs, ious = {}, {}
         for m in ("true", "auto"):
             try:
-                refs[m] = _view(renderer, ref_vp, backgrounds[0], m)
+                refs[m], ious[m] = _view(renderer, ref_vp, backgrounds[0], m)
             except MaskRefused as exc:
                 refs[m] = exc
         states = {}
@@ -135,10 +139,10 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
             if name in rows and not isinstance(refs[m], Exception):
                 states[name] = est.prepare_reference(refs[m])
         for j, (pair, _) in enumerate(group):
-            queries = {}
+            queries, query_ious = {}, {}
             for m in ("true", "auto"):
                 try:
-                    queries[m] = _view(renderer, pair.query, backgrounds[1 + j], m)
+                    queries[m], query_ious[m] = _view(renderer, pair.query, backgrounds[1 + j], m)
                 except MaskRefused as exc:
                     queries[m] = exc
             for name, est, m in _row_setups(plain, essential, started):
@@ -146,6 +150,7 @@ def run_object(obj: str, group: list[tuple[SyntheticPair, str]], args, rows: tup
                     continue
                 rec = {"object": obj, "background": kind, "reference": list(pair.reference), "query": list(pair.query),
                        "viewpoint_change": _change(pair), "refused": None, "rows": 0, "seconds": 0.0, "skipped_grid": False}
+                rec["mask_iou"] = [round(d[m], 4) if m in d else None for d in (ious, query_ious)]  # reference, query
                 bad = refs[m] if isinstance(refs[m], Exception) else queries[m] if isinstance(queries[m], Exception) else None
                 if bad is not None:
                     rec.update(refused=f"mask: {bad}", rotation_error=REFUSED_ERROR)
@@ -171,8 +176,17 @@ def summary(pairs: list[dict], bands: list[float]) -> dict:
         e = np.array([p["rotation_error"] for p in ps])
         return {"pairs": len(ps), "acc15": float((e <= 15).mean()), "acc30": float((e <= 30).mean()), "median": float(np.median(e)),
                 "refused": sum(p["refused"] is not None for p in ps), "rows": float(np.mean([p["rows"] for p in ps])),
-                "seconds": float(np.mean([p["seconds"] for p in ps])), "skipped_grid": sum(bool(p.get("skipped_grid")) for p in ps)}
+                "seconds": float(np.mean([p["seconds"] for p in ps])), "skipped_grid": sum(bool(p.get("skipped_grid")) for p in ps),
+                "mask_iou": _mask_iou(ps)}
     return _splits(pairs, bands, one)
+
+
+def _mask_iou(ps: list[dict]) -> float | None:
+    """The mean over pairs of the worse of a pair's two masks' IoU with the true masks (a refused mask counts 0);
+    ``None`` for pairs from before the IoU was recorded."""
+    if not ps or any("mask_iou" not in p for p in ps):
+        return None
+    return float(np.mean([min(0.0 if v is None else v for v in p["mask_iou"]) for p in ps]))
 
 
 def _splits(pairs: list[dict], bands: list[float], one) -> dict:
@@ -206,19 +220,21 @@ def baselines(pairs: list[dict], bands: list[float]) -> dict[str, dict]:
                 "refused": 0, "rows": 0.0, "seconds": 0.0, "skipped_grid": 0}
 
     random_row = _splits(pairs, bands, rand)
-    none = [{**p, "rotation_error": p["viewpoint_change"], "refused": None, "rows": 0, "seconds": 0.0} for p in pairs]
+    none = [{**{k: v for k, v in p.items() if k != "mask_iou"}, "rotation_error": p["viewpoint_change"], "refused": None,
+             "rows": 0, "seconds": 0.0} for p in pairs]
     return {"random azimuth": random_row, "no change": summary(none, bands)}
 
 
 def table(results: dict[str, dict], bands: list[float]) -> str:
     keys = [f"{lo:g}-{hi:g}" for lo, hi in zip(bands[:-1], bands[1:])]
-    head = ("| row | pairs | acc@15 | acc@30 | median | refused | rows/pair | s/pair | "
+    head = ("| row | pairs | acc@15 | acc@30 | median | refused | rows/pair | s/pair | mask IoU | "
             + " | ".join(f"acc@30 δ {k}° (median)" for k in keys) + " |")
-    lines = [head, "|" + "---|" * (8 + len(keys))]
+    lines = [head, "|" + "---|" * (9 + len(keys))]
     for name, s in results.items():
         a = s["all"]
+        iou = a.get("mask_iou")
         cells = [name, str(a["pairs"]), f"{100 * a['acc15']:.0f}%", f"{100 * a['acc30']:.0f}%", f"{a['median']:.1f}°",
-                 str(a["refused"]), f"{a['rows']:.0f}", f"{a['seconds']:.2f}"]
+                 str(a["refused"]), f"{a['rows']:.0f}", f"{a['seconds']:.2f}", "–" if iou is None else f"{iou:.3f}"]
         for k in keys:
             b = s.get(k, {"pairs": 0})
             cells.append("–" if not b["pairs"] else f"{100 * b['acc30']:.0f}% ({b['median']:.1f}°, n={b['pairs']})")

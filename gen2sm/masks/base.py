@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-__all__ = ["Masker", "MaskRefused", "check_mask", "as_rgb_uint8"]
+__all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "as_rgb_uint8"]
 
 
 class MaskRefused(ValueError):
@@ -78,6 +78,24 @@ class Masker(abc.ABC):
         return {"name": self.name}
 
 
+def border_sides(mask: np.ndarray, margin: int = 1) -> int:
+    """How many of the four image sides ``mask`` comes within ``margin`` pixels of (0 to 4).
+
+    Args:
+        mask: ``(H, W)`` bool.
+        margin: a side counts when a mask pixel lies in its outermost ``margin`` rows or columns (>= 1).
+
+    Example:
+        >>> m = np.zeros((10, 10), bool); m[0:4, 3:6] = True
+        >>> border_sides(m), border_sides(m, margin=4)
+        (1, 2)
+    """
+    if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 1:
+        raise ValueError(f"margin must be a positive number of pixels, got {margin!r}")
+    m = np.asarray(mask, dtype=bool)
+    return int(m[:margin].any()) + int(m[-margin:].any()) + int(m[:, :margin].any()) + int(m[:, -margin:].any())
+
+
 def check_mask(mask: np.ndarray, name: str = "the image", *, method: str = "auto", min_fraction: float = 0.002,
                max_fraction: float = 0.9, max_border_sides: int = 1, max_second: float = 0.35, join: float = 0.08) -> np.ndarray:
     """The largest connected component of ``mask`` if it is a usable object mask, else :class:`MaskRefused`.
@@ -120,7 +138,7 @@ def check_mask(mask: np.ndarray, name: str = "the image", *, method: str = "auto
     share = float(largest.mean())
     if share > max_fraction:
         raise MaskRefused(f"{name}: the {method} mask covers {share:.0%} of the image (the background was not separated); {hint}")
-    sides = int(largest[0].any()) + int(largest[-1].any()) + int(largest[:, 0].any()) + int(largest[:, -1].any())
+    sides = border_sides(largest)
     if sides > max_border_sides:
         raise MaskRefused(f"{name}: the {method} mask touches {sides} sides of the image (the object is cut off, or the "
                           f"scene was taken for it); {hint}")

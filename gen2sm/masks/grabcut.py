@@ -14,10 +14,11 @@ salient subject of its own (a portrait behind the object) leaves the subject in 
 boxes are what separates the two. Each candidate's largest component is scored by how unlike its
 inside is to its surroundings: one minus the Bhattacharyya coefficient of the Lab colour histograms
 (8 bins a channel) of a band of ``ring`` (of the shorter side) just inside its outline and a band as
-wide just outside. The border seed's candidate is kept unless it reaches the background frame (the
-"object" runs into the scene) or a box seed's candidate scores more than ``prefer_border_by`` above
-it; else the best-scoring candidate is. (A box seed may cut off a part of an object whose colours
-the outside also has; the margin keeps the border seed's whole object where the boxes gain little.)
+wide just outside. Candidates that reach the background frame (the "object" runs into the scene)
+are passed over while any other is left; of the rest, the border seed's is kept unless a box seed's
+scores more than ``prefer_border_by`` above it, else the best-scoring one is
+(:meth:`GrabCutMasker.choose`). (A box seed may cut off a part of an object whose colours the
+outside also has; the margin keeps the border seed's whole object where the boxes gain little.)
 
 The mask is brought back to the photo's resolution (bilinear, thresholded at one half), opened and
 closed with a small kernel, and checked (:func:`gen2sm.masks.base.check_mask`: the largest component
@@ -33,7 +34,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from gen2sm.masks.base import Masker
+from gen2sm.masks.base import Masker, border_sides
 
 __all__ = ["GrabCutMasker", "separation"]
 
@@ -66,11 +67,15 @@ def separation(rgb: np.ndarray, mask: np.ndarray, ring: float = 0.12) -> float:
         >>> round(separation(img, m), 3), round(separation(img, np.roll(m, 10, axis=1)), 3)
         (1.0, 0.047)
     """
+    return _separation(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2LAB), mask, ring)
+
+
+def _separation(lab: np.ndarray, mask: np.ndarray, ring: float) -> float:
+    """:func:`separation` of an image already in OpenCV's 8-bit Lab (converted once for all candidates)."""
     width = max(2, int(round(ring * min(mask.shape))))
     inner, outer = _band(np.asarray(mask, bool), width)
     if inner.sum() < 10 or outer.sum() < 10:
         return -1.0
-    lab = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2LAB)
     return float(1.0 - np.sqrt(_histogram(lab, inner) * _histogram(lab, outer)).sum())
 
 
@@ -148,9 +153,35 @@ class GrabCutMasker(Masker):
                 out.append((inset, _largest(m)))
         return out
 
-    def _reaches_frame(self, mask: np.ndarray) -> bool:
-        b = max(1, int(round(self.border * min(mask.shape)))) + 2
-        return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
+    def reaches_frame(self, mask: np.ndarray) -> bool:
+        """Whether an ``(H, W)`` candidate comes within 2 px of the definite-background frame (the "object" runs
+        into the scene: GrabCut stopped only at the frame)."""
+        return border_sides(mask, max(1, int(round(self.border * min(mask.shape)))) + 2) > 0
+
+    def choose(self, found: Sequence[tuple[float | None, np.ndarray]], scores: Sequence[float]) -> int:
+        """The index of the kept candidate among :meth:`candidates`' ``found``, given their ``scores``
+        (:func:`separation`).
+
+        Candidates that reach the frame (:meth:`reaches_frame`) are passed over while any other is left.
+        Of the rest, the border seed's is kept unless a box seed's scores more than ``prefer_border_by``
+        above it; else the best-scoring one (the first of equals).
+
+        Example:
+            >>> m = GrabCutMasker()
+            >>> inner = np.zeros((100, 100), bool); inner[30:70, 30:70] = True
+            >>> edge = np.zeros((100, 100), bool); edge[0:70, 30:70] = True
+            >>> m.choose([(None, edge), (0.05, edge), (0.2, inner)], [0.9, 0.95, 0.5])  # the frame's passed over
+            2
+            >>> m.choose([(None, inner), (0.2, inner)], [0.5, 0.52]), m.choose([(None, inner), (0.2, inner)], [0.5, 0.6])
+            (0, 1)
+        """
+        if len(found) != len(scores) or not found:
+            raise ValueError(f"choose needs one score per candidate and at least one, got {len(found)} and {len(scores)}")
+        inside = [i for i, (_, m) in enumerate(found) if not self.reaches_frame(m)] or list(range(len(found)))
+        best = max(inside, key=lambda i: (scores[i], -i))
+        if found[0][0] is None and inside[0] == 0 and scores[best] <= scores[0] + self.prefer_border_by:
+            return 0
+        return best
 
     def segment(self, rgb: np.ndarray) -> np.ndarray:
         h, w = rgb.shape[:2]
@@ -159,10 +190,8 @@ class GrabCutMasker(Masker):
         found = self.candidates(small)
         if not found:
             return np.zeros((h, w), bool)
-        scores = [separation(small, m, self.ring) for _, m in found]
-        best = int(np.argmax(scores))
-        keep = found[0][0] is None and not self._reaches_frame(found[0][1]) and scores[best] <= scores[0] + self.prefer_border_by
-        m = found[0][1] if keep else found[best][1]
+        lab = cv2.cvtColor(np.ascontiguousarray(small), cv2.COLOR_RGB2LAB)
+        m = found[self.choose(found, [_separation(lab, m, self.ring) for _, m in found])][1]
         if scale < 1:
             m = cv2.resize(m.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5
         return m

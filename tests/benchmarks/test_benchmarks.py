@@ -181,6 +181,9 @@ def test_photos_benchmark_puts_masks_and_baselines_side_by_side_and_resumes(caps
         assert f"| {row} | 2 |" in out and results[row]["all"]["pairs"] == 2
     assert results["essential"]["all"]["rows"] == 0 and results["two-side, true mask"]["all"]["rows"] > 0
     assert all(results[r]["noise"]["pairs"] == 2 for r in photos.ROWS)  # the first object's background kind
+    # each pair records its masks' IoU with the true ones: 1 for the true masks, the masker's for the auto ones
+    assert results["two-side, true mask"]["all"]["mask_iou"] == 1.0 and 0.5 < results["two-side, auto mask"]["all"]["mask_iou"] <= 1.0
+    assert results["random azimuth"]["all"].get("mask_iou") is results["no change"]["all"]["mask_iou"] is None and "| mask IoU |" in out
     # "no change" errs by the viewpoint change; a rerun computes nothing and gives the same table
     pairs = json.loads((tmp_path / "results.json").read_text())["pairs"]["essential"]
     assert results["no change"]["all"]["median"] == pytest.approx(float(np.median([p["viewpoint_change"] for p in pairs])))

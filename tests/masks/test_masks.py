@@ -95,6 +95,26 @@ def test_grabcut_keeps_the_whole_object_when_the_boxes_would_cut_it():
     assert _iou(tight, body) < _iou(found, body)  # what keeping the border seed saved
 
 
+def test_grabcut_passes_over_candidates_that_run_into_the_frame():
+    # a box seed's candidate that reaches the background frame scores best (the scene around the object),
+    # yet the one inside the frame is kept; when every candidate reaches it, the best-scoring one is
+    masker = GrabCutMasker(border=0.03)
+    inner, edge, frame = np.zeros((100, 100), bool), np.zeros((100, 100), bool), np.zeros((100, 100), bool)
+    inner[30:70, 30:70], edge[2:70, 30:70], frame[8:70, 30:70] = True, True, True  # frame 3 px + 2: rows < 5 reach it
+    assert masker.reaches_frame(edge) and not masker.reaches_frame(frame) and not masker.reaches_frame(inner)
+    assert masker.choose([(None, edge), (0.05, edge), (0.2, inner)], [0.9, 0.95, 0.5]) == 2
+    assert masker.choose([(None, edge), (0.05, edge), (0.2, frame)], [0.9, 0.95, 0.5]) == 2  # 8 px from the edge: inside
+    assert masker.choose([(None, edge), (0.05, edge)], [0.9, 0.95]) == 1  # all reach it: the best
+    assert masker.choose([(None, inner), (0.05, edge), (0.2, inner)], [0.5, 0.95, 0.52]) == 0  # within the margin
+    with pytest.raises(ValueError, match="one score per candidate"):
+        masker.choose([(None, inner)], [0.5, 0.6])
+    from gen2sm.masks import border_sides
+
+    assert [border_sides(m, 5) for m in (inner, edge, frame)] == [0, 1, 0] and border_sides(np.ones((4, 4), bool)) == 4
+    with pytest.raises(ValueError, match="margin"):
+        border_sides(inner, 0)
+
+
 def test_separation_scores_a_mask_by_its_surroundings():
     from gen2sm.masks.grabcut import separation
 
