@@ -106,10 +106,12 @@ class EssentialInitializer(Initializer):
             m = self.matcher.match_foreground(reference.image, query.image)
             K0, K1 = (v.image_K if v.image_K is not None else v.K for v in (reference, query))
         K0, K1 = (np.asarray(k, dtype=np.float64) for k in (K0, K1))
-        info: dict = {"matches": len(m), "images": "original" if use_original else "prepared"}
+        info: dict = {"matches": len(m), "images": "original" if use_original else "prepared", **m.info}
         if len(m) < self.min_matches:
+            flow = (f" (flow kept {m.info['flow_coverage']:.0%} of the object's samples: a large change?)"
+                    if "flow_coverage" in m.info else "")
             raise InitializerRefused(f"essential: {len(m)} foreground matches between {reference.name} and {query.name}, "
-                                     f"fewer than {self.min_matches}: the geometry is not determined")
+                                     f"fewer than {self.min_matches}: the geometry is not determined{flow}")
         x0 = cv2.undistortPoints(m.points0.reshape(-1, 1, 2).astype(np.float64), K0, None).reshape(-1, 2)
         x1 = cv2.undistortPoints(m.points1.reshape(-1, 1, 2).astype(np.float64), K1, None).reshape(-1, 2)
         threshold = self.ransac_px / float(np.sqrt(K0[0, 0] * K1[0, 0]))

@@ -28,11 +28,19 @@ class Matches:
         points0: ``(K, 2)`` float64 pixel coordinates ``(x, y)`` in the first image.
         points1: ``(K, 2)`` float64 pixel coordinates in the second image.
         confidence: ``(K,)`` float64 in [0, 1].
+        info: what the matcher says about the pair, JSON-serialisable (e.g. :class:`~gen2sm.matching.FlowMatcher`'s
+            ``flow_coverage``); kept by :meth:`select` and :meth:`swapped`, recorded by the initializers.
     """
 
     points0: np.ndarray
     points1: np.ndarray
     confidence: np.ndarray
+    info: dict = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, info: dict | None = None) -> Matches:
+        """No matches (with the matcher's ``info``)."""
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), dict(info or {}))
 
     def __post_init__(self) -> None:
         self.points0 = np.asarray(self.points0, dtype=np.float64).reshape(-1, 2)
@@ -48,11 +56,11 @@ class Matches:
 
     def select(self, keep: np.ndarray) -> Matches:
         """The matches where the boolean ``keep`` is true."""
-        return Matches(self.points0[keep], self.points1[keep], self.confidence[keep])
+        return Matches(self.points0[keep], self.points1[keep], self.confidence[keep], dict(self.info))
 
     def swapped(self) -> Matches:
         """The same matches from the second image to the first."""
-        return Matches(self.points1, self.points0, self.confidence)
+        return Matches(self.points1, self.points0, self.confidence, dict(self.info))
 
 
 def to_uint8(image: Any) -> np.ndarray:

@@ -58,7 +58,6 @@ class FlowMatcher(Matcher):
         if preset not in _PRESETS:
             raise ValueError(f"preset must be one of {sorted(_PRESETS)}, got {preset!r}")
         self.stride, self.max_fb_error, self.min_coverage, self.preset = stride, float(max_fb_error), float(min_coverage), preset
-        self.last_coverage: float | None = None
 
     def config(self) -> dict:
         return {"name": self.name, "stride": self.stride, "max_fb_error": self.max_fb_error,
@@ -78,7 +77,7 @@ class FlowMatcher(Matcher):
         on = foreground(a)[ys, xs]
         ys, xs = ys[on], xs[on]
         if not len(ys):
-            return 0.0, Matches(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+            return 0.0, Matches.empty({"flow_coverage": 0.0})
         p0 = np.stack([xs, ys], 1).astype(np.float64)
         d = forward[ys, xs].astype(np.float64)
         p1 = p0 + d
@@ -88,16 +87,16 @@ class FlowMatcher(Matcher):
         error = np.linalg.norm(d + back, axis=1)
         keep = inside & (error < self.max_fb_error)
         scale = np.array([w1 / w, h1 / h])  # pixel centres: x_1 = (x + 0.5) * w1 / w - 0.5
-        return float(keep.mean()), Matches(p0[keep], (p1[keep] + 0.5) * scale - 0.5, np.exp(-error[keep]))
+        coverage = float(keep.mean())
+        return coverage, Matches(p0[keep], (p1[keep] + 0.5) * scale - 0.5, np.exp(-error[keep]), {"flow_coverage": coverage})
 
     def match(self, image0: Any, image1: Any) -> Matches:
         """Consistent flow samples from ``image0`` to ``image1``; none when the coverage is under ``min_coverage``.
 
-        The coverage of the last call is kept in :attr:`last_coverage`.
+        The coverage is in the matches' ``info["flow_coverage"]`` either way (in [0, 1]).
 
         Images of different sizes: the flow runs at the first one's, and the ends are given in the
         second image's pixel coordinates.
         """
         coverage, m = self.coverage_and_matches(image0, image1)
-        self.last_coverage = coverage
-        return m if coverage >= self.min_coverage else m.select(np.zeros(len(m), bool))
+        return m if coverage >= self.min_coverage else Matches.empty(m.info)

@@ -61,7 +61,7 @@ class SIFTMatcher(Matcher):
         """Ratio-test matches between two images (module conventions of :mod:`gen2sm.matching.base`)."""
         p0, d0 = self._features(to_uint8(image0))
         p1, d1 = self._features(to_uint8(image1))
-        empty = Matches(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+        empty = Matches.empty()
         if d0 is None or d1 is None or len(p0) < 2 or len(p1) < 2:
             return empty
         bf = cv2.BFMatcher(cv2.NORM_L2)

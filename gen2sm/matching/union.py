@@ -33,6 +33,11 @@ class UnionMatcher(Matcher):
         return {"name": self.name, "matchers": [m.config() for m in self.matchers]}
 
     def match(self, image0: Any, image1: Any) -> Matches:
+        """Every part's matches, in order; ``info`` merges the parts' and adds ``matches_by_part`` (name: count)."""
         found = [m.match(image0, image1) for m in self.matchers]
+        info: dict = {}
+        for f in found:
+            info.update(f.info)
+        info["matches_by_part"] = {m.name: len(f) for m, f in zip(self.matchers, found)}
         return Matches(np.concatenate([f.points0 for f in found]), np.concatenate([f.points1 for f in found]),
-                       np.concatenate([f.confidence for f in found]))
+                       np.concatenate([f.confidence for f in found]), info)

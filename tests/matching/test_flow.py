@@ -46,7 +46,8 @@ def test_flow_between_unrelated_images_has_low_coverage_and_returns_nothing():
     a, b = _smooth_texture(seed=2), np.ascontiguousarray(np.rot90(_smooth_texture(seed=3)))
     matcher = FlowMatcher()
     coverage, raw = matcher.coverage_and_matches(a, b)
-    assert coverage < matcher.min_coverage and len(matcher.match(a, b)) == 0 and matcher.last_coverage == coverage
+    none = matcher.match(a, b)
+    assert coverage < matcher.min_coverage and len(none) == 0 and none.info == {"flow_coverage": coverage} == raw.info
     assert len(FlowMatcher(min_coverage=0.0).match(a, b)) == len(raw)
     blank = np.full((64, 64, 3), 255, np.uint8)
     assert len(FlowMatcher().match(blank, blank)) == 0  # no object: no samples, no error
@@ -74,6 +75,23 @@ def test_union_concatenates_its_parts_in_order():
     assert len(u) == len(s) + len(f)
     np.testing.assert_array_equal(u.points0, np.concatenate([s.points0, f.points0]))
     assert union.config()["matchers"][1]["stride"] == 8
+    # the parts' info merged, with the count each part gave; a selection and the swap keep it
+    assert u.info == {"flow_coverage": f.info["flow_coverage"], "matches_by_part": {"sift": len(s), "flow": len(f)}}
+    assert u.select(np.zeros(len(u), bool)).info == u.info == u.swapped().info and u.info["flow_coverage"] > 0.5
+
+
+def test_essential_refusal_says_how_much_flow_kept():
+    from gen2sm.images import load_view
+    from gen2sm.initializers import EssentialInitializer, InitializerRefused
+
+    a, b = _smooth_texture(seed=2), np.ascontiguousarray(np.rot90(_smooth_texture(seed=3)))
+    init = EssentialInitializer(matcher="flow")
+    with pytest.raises(InitializerRefused, match=r"fewer than 12: the geometry is not determined \(flow kept \d+% of the object's samples"):
+        init.relative_rotation(load_view(a, name="a"), load_view(b, name="b"))
+    from gen2sm.matching import Matches
+
+    empty = Matches.empty({"x": 1})
+    assert len(empty) == 0 and empty.points0.shape == (0, 2) and empty.info == {"x": 1} and Matches.empty().info == {}
 
 
 def test_essential_default_matches_with_sift_and_flow_and_recovers_a_small_change():
