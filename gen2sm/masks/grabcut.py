@@ -15,9 +15,11 @@ boxes are what separates the two. Each candidate's largest component is scored b
 inside is to its surroundings: one minus the Bhattacharyya coefficient of the Lab colour histograms
 (8 bins a channel) of a band of ``ring`` (of the shorter side) just inside its outline and a band as
 wide just outside. Candidates that reach the background frame (the "object" runs into the scene)
-are passed over while any other is left; of the rest, the border seed's is kept unless a box seed's
-scores more than ``prefer_border_by`` above it, else the best-scoring one is
-(:meth:`GrabCutMasker.choose`). (A box seed may cut off a part of an object whose colours the
+are passed over while any other is left; so is a box seed's candidate that is only a part of a clean
+border-seed candidate (one inside the frame scoring at least ``clean``: a tight box cuts a distinctly
+coloured part off an object, and the part's surroundings are then more unlike it than the whole
+object's). Of the rest, the border seed's is kept unless a box seed's scores more than
+``prefer_border_by`` above it, else the best-scoring one is (:meth:`GrabCutMasker.choose`). (A box seed may cut off a part of an object whose colours the
 outside also has; the margin keeps the border seed's whole object where the boxes gain little.)
 
 The mask is brought back to the photo's resolution (bilinear, thresholded at one half), opened and
@@ -95,6 +97,11 @@ class GrabCutMasker(Masker):
             border seed alone.
         ring: width of the bands that score a candidate, a fraction of the shorter side.
         prefer_border_by: how much more a box seed's candidate must score to replace the border seed's.
+        clean: a border seed's candidate inside the frame that scores at least this is a whole object: a box
+            seed's candidate mostly inside it (``part_share`` of its pixels) and smaller (under ``part_area``
+            of its area) is a part of that object (a tight box cuts a distinctly coloured part off) and
+            cannot replace it. ``None``: no such rule.
+        part_share, part_area: see ``clean``.
 
     Raises:
         ValueError: a bad setting.
@@ -104,7 +111,8 @@ class GrabCutMasker(Masker):
 
     def __init__(self, iterations: int = 5, border: float = 0.03, max_side: int = 320,
                  boxes: Sequence[float] = (0.05, 0.12, 0.2, 0.28, 0.34), ring: float = 0.12,
-                 prefer_border_by: float = 0.03) -> None:
+                 prefer_border_by: float = 0.03, clean: float | None = 0.8, part_share: float = 0.9,
+                 part_area: float = 0.8) -> None:
         if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
         if not 0.0 < float(border) < 0.25:
@@ -118,12 +126,19 @@ class GrabCutMasker(Masker):
             raise ValueError(f"ring must be in (0, 0.5), got {ring}")
         if not float(prefer_border_by) >= 0.0:
             raise ValueError(f"prefer_border_by must be >= 0, got {prefer_border_by}")
+        if clean is not None and not 0.0 <= float(clean) <= 1.0:
+            raise ValueError(f"clean must be a separation in [0, 1] or None, got {clean}")
+        if not (0.0 < float(part_share) <= 1.0 and 0.0 < float(part_area) <= 1.0):
+            raise ValueError(f"part_share and part_area must be fractions in (0, 1], got {part_share} and {part_area}")
+        self.clean = None if clean is None else float(clean)
+        self.part_share, self.part_area = float(part_share), float(part_area)
         self.iterations, self.border, self.max_side = iterations, float(border), max_side
         self.boxes, self.ring, self.prefer_border_by = boxes, float(ring), float(prefer_border_by)
 
     def config(self) -> dict:
         return {"name": self.name, "iterations": self.iterations, "border": self.border, "max_side": self.max_side,
-                "boxes": list(self.boxes), "ring": self.ring, "prefer_border_by": self.prefer_border_by}
+                "boxes": list(self.boxes), "ring": self.ring, "prefer_border_by": self.prefer_border_by, "clean": self.clean,
+                "part_share": self.part_share, "part_area": self.part_area}
 
     def _grabcut(self, bgr: np.ndarray, seed: np.ndarray) -> np.ndarray:
         cv2.setRNGSeed(0)
@@ -163,8 +178,10 @@ class GrabCutMasker(Masker):
         (:func:`separation`).
 
         Candidates that reach the frame (:meth:`reaches_frame`) are passed over while any other is left.
-        Of the rest, the border seed's is kept unless a box seed's scores more than ``prefer_border_by``
-        above it; else the best-scoring one (the first of equals).
+        When the border seed's candidate is inside the frame and scores at least ``clean``, a box seed's
+        candidate that is a part of it (``part_share``, ``part_area``) is passed over too. Of the rest, the
+        border seed's is kept unless a box seed's scores more than ``prefer_border_by`` above it; else the
+        best-scoring one (the first of equals).
 
         Example:
             >>> m = GrabCutMasker()
@@ -174,10 +191,22 @@ class GrabCutMasker(Masker):
             2
             >>> m.choose([(None, inner), (0.2, inner)], [0.5, 0.52]), m.choose([(None, inner), (0.2, inner)], [0.5, 0.6])
             (0, 1)
+            >>> part = np.zeros((100, 100), bool); part[30:45, 30:70] = True  # inside the clean border candidate
+            >>> m.choose([(None, inner), (0.34, part)], [0.85, 0.95]), m.choose([(None, inner), (0.34, part)], [0.7, 0.95])
+            (0, 1)
         """
         if len(found) != len(scores) or not found:
             raise ValueError(f"choose needs one score per candidate and at least one, got {len(found)} and {len(scores)}")
         inside = [i for i, (_, m) in enumerate(found) if not self.reaches_frame(m)] or list(range(len(found)))
+        if self.clean is not None and found[0][0] is None and inside[0] == 0 and scores[0] >= self.clean:
+            whole = found[0][1]
+            area = max(1, int(whole.sum()))
+
+            def part_of_whole(m: np.ndarray) -> bool:
+                n = max(1, int(m.sum()))
+                return int((m & whole).sum()) >= self.part_share * n and n < self.part_area * area
+
+            inside = [0] + [i for i in inside[1:] if not part_of_whole(found[i][1])]
         best = max(inside, key=lambda i: (scores[i], -i))
         if found[0][0] is None and inside[0] == 0 and scores[best] <= scores[0] + self.prefer_border_by:
             return 0

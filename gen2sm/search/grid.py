@@ -28,6 +28,7 @@ proposal (the coarse grid's rows saved). Proposals outside the elevation bounds 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -112,6 +113,8 @@ class GridSearch(SearchStrategy):
         coarse_elevation_offsets: offsets from the initial elevation for the coarse round.
         coarse_elevation_bounds: open interval the coarse elevations must lie in.
         azimuth_step: spacing of the coarse azimuths.
+        azimuth_offset: the first coarse azimuth (degrees; the coarse azimuths are ``offset + k × step``).
+            Official: 0. :class:`~gen2sm.search.RollSearch` staggers it between neighbouring rolls.
         azimuth_rounds: offsets around the best azimuth, one sequence per round.
         final_elevation_offsets: offsets around the chosen elevation in the last round.
         final_elevation_bounds: open interval the final elevations must lie in.
@@ -152,6 +155,7 @@ class GridSearch(SearchStrategy):
         separation: float = 60.0,
         refine_alternatives: bool = False,
         skip_when_confident: float | None = None,
+        azimuth_offset: float = 0.0,
     ) -> None:
         if skip_when_confident is not None and not 0.0 <= float(skip_when_confident) <= 1.0:
             raise ValueError(f"skip_when_confident must be a confidence in [0, 1] or None, got {skip_when_confident}")
@@ -178,6 +182,9 @@ class GridSearch(SearchStrategy):
         self.refine_alternatives = bool(refine_alternatives)
         if not 0.0 < self.azimuth_step <= 360.0:
             raise ValueError(f"azimuth_step must be in (0, 360], got {self.azimuth_step}")
+        if not math.isfinite(float(azimuth_offset)):
+            raise ValueError(f"azimuth_offset must be a finite number of degrees, got {azimuth_offset}")
+        self.azimuth_offset = float(azimuth_offset) % 360.0
         if not self.coarse_elevation_offsets:
             raise ValueError("coarse_elevation_offsets is empty")
 
@@ -209,7 +216,7 @@ class GridSearch(SearchStrategy):
         elevations = coarse_elevations(init, bounds, self.coarse_elevation_offsets, self.coarse_elevation_bounds,
                                        self.uninformed_elevations)
         n_az = max(1, int(round(360.0 / self.azimuth_step)))
-        azimuths = [i * self.azimuth_step for i in range(n_az)]
+        azimuths = [(self.azimuth_offset + i * self.azimuth_step) % 360.0 for i in range(n_az)]
 
         lo_b, hi_b = bounds.elevation
         proposals = [(float(p[0]), float(p[1]) % 360.0, float(p[2])) for p in init.proposals if lo_b <= p[0] <= hi_b]

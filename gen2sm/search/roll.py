@@ -34,6 +34,7 @@ extra_iterations) × popsize`` candidates.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Callable
 from typing import Any
@@ -73,11 +74,15 @@ class RollSearch:
             near the poles a wrong roll with a compensating azimuth may win the coarse grid, and a
             near-symmetric object's mirror basin may beat the true one at the coarse resolution.
         separation: azimuth degrees within which two starts at neighbouring rolls count as one basin.
+        stagger: every other coarse roll's grid has its coarse azimuths shifted by half the grid's
+            ``azimuth_step`` (a staggered lattice over roll and azimuth: a narrow azimuth basin that one
+            roll's grid steps over is sampled at the neighbouring rolls, at no extra rows). Needs a coarse
+            stage with ``azimuth_step`` and ``azimuth_offset`` (:class:`~gen2sm.search.GridSearch`).
     """
 
     def __init__(self, range: tuple[float, float] | list[float] = (-45.0, 45.0), step: float = 15.0,
                  iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 4,
-                 separation: float = 60.0, extra_iterations: int = 16) -> None:
+                 separation: float = 60.0, extra_iterations: int = 16, stagger: bool = False) -> None:
         lo, hi = (float(v) for v in range)
         check_finite([lo, hi, step, sigma], "roll search settings")
         if not lo <= hi:
@@ -95,6 +100,9 @@ class RollSearch:
         if not 0.0 <= separation <= 180.0:
             raise ValueError(f"separation must be in [0, 180] degrees, got {separation}")
         self.separation = float(separation)
+        if not isinstance(stagger, (bool, np.bool_)):
+            raise ValueError(f"stagger must be true or false, got {stagger!r}")
+        self.stagger = bool(stagger)
 
     @property
     def coarse_rolls(self) -> list[float]:
@@ -119,10 +127,13 @@ class RollSearch:
         def tagged(prefix: str, evaluations: list[Evaluation]) -> list[Evaluation]:
             return [Evaluation(f"{prefix}:{e.stage}", e.elevation, e.azimuth, e.loss, e.d_radius) for e in evaluations]
 
-        # 1. the coarse roll grid, each roll with the coarse stage of the viewpoint search
+        # 1. the coarse roll grid, each roll with the coarse stage of the viewpoint search (staggered: every
+        #    other roll's coarse azimuths shifted by half a step)
+        shifted = self._shifted(coarse) if self.stagger else coarse
         coarse_results = []
-        for rho in self.coarse_rolls:
-            r = coarse.run(SearchStrategy.stage_of(objective_for(rho), "search"), init, bounds, progress=progress)
+        for k, rho in enumerate(self.coarse_rolls):
+            r = (shifted if k % 2 else coarse).run(SearchStrategy.stage_of(objective_for(rho), "search"), init, bounds,
+                                                   progress=progress)
             trace += tagged(f"roll{rho:+g}", r.trace)
             rows += r.rows
             coarse_results.append((rho, r))
@@ -147,6 +158,16 @@ class RollSearch:
             rows += refined.rows
             result = refined
         return RollResult(result.elevation, result.azimuth, result.loss, trace, rows, result.d_radius, roll=float(rho))
+
+    @staticmethod
+    def _shifted(coarse: SearchStrategy) -> SearchStrategy:
+        """A copy of the coarse stage with its coarse azimuths shifted by half its ``azimuth_step``."""
+        if not (hasattr(coarse, "azimuth_step") and hasattr(coarse, "azimuth_offset")):
+            raise ValueError(f"stagger needs a coarse stage with azimuth_step and azimuth_offset (a GridSearch), "
+                             f"got {type(coarse).__name__}")
+        shifted = copy.copy(coarse)
+        shifted.azimuth_offset = (coarse.azimuth_offset + 0.5 * coarse.azimuth_step) % 360.0
+        return shifted
 
     def _starts(self, coarse_results: list[tuple[float, SearchResult]]) -> list[tuple[float, SearchResult]]:
         """The joint stage's starts: the best ``keep`` of every coarse roll's result and alternatives

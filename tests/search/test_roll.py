@@ -1,6 +1,7 @@
 """The roll search: a coarse roll grid, a joint CMA-ES over (elevation, azimuth, roll), then the refinement."""
 
 import pytest
+import torch
 from _toy import Quadratic, single_start_trust
 
 from gen2sm.search import Candidate, Chain, GridSearch, RollSearch
@@ -105,3 +106,50 @@ def test_joint_starts_take_every_rolls_basins_one_per_basin_of_neighbouring_roll
     # with no separation every start is its own basin
     assert [(rho, r.azimuth) for rho, r in RollSearch(step=15.0, keep=3, separation=0.0)._starts(coarse)] == [
         (-15.0, 60.0), (0.0, 70.0), (0.0, 250.0)]
+
+
+class NarrowWell(Quadratic):
+    """A broad bowl at azimuth 200° (loss >= 1) and a narrow deep well at (azimuth 24°, de-roll -30°): 4° wide
+    in azimuth, 20° in roll — a basin a 45° coarse grid steps over at every roll."""
+
+    def __init__(self, rho, **kw):
+        super().__init__(e0=30.0, a0=200.0, a=1e-3, b=1e-5, **kw)
+        self.rho = rho
+
+    def __call__(self, elevation, azimuth, d_radius=None, terms=None):
+        import math
+
+        base = super().__call__(elevation, azimuth, d_radius, terms) + 1.0
+        az = torch.as_tensor(azimuth, dtype=torch.float64)
+        gap = torch.remainder(az - 24.0 + 180.0, 360.0) - 180.0
+        return base - 2.0 * torch.exp(-(gap / 4.0) ** 2) * math.exp(-((self.rho + 30.0) / 20.0) ** 2)
+
+
+def test_staggered_coarse_rolls_sample_a_basin_the_grid_steps_over():
+    search = Chain([GridSearch(azimuth_rounds=((-30.0, -15.0, 15.0, 30.0),)), single_start_trust(iterations=10)])
+    settings = dict(range=(-45.0, 45.0), step=15.0, iterations=6, popsize=8, extra_iterations=6)
+    plain = RollSearch(**settings).run(lambda r: NarrowWell(r), search, Candidate(30.0))
+    staggered = RollSearch(**settings, stagger=True).run(lambda r: NarrowWell(r), search, Candidate(30.0))
+    assert plain.loss > 0.9 and abs(plain.azimuth - 24.0) > 30.0  # the grid never saw the well
+    assert staggered.loss < -0.5 and staggered.azimuth == pytest.approx(24.0, abs=1.0)
+    assert staggered.roll == pytest.approx(-30.0, abs=5.0)
+    coarse = {}
+    for e in staggered.trace:
+        if e.stage.endswith(":grid:coarse"):
+            coarse.setdefault(e.stage.split(":")[0], set()).add(e.azimuth % 45.0)
+    assert coarse["roll-45"] == coarse["roll-15"] == {0.0} and coarse["roll-30"] == coarse["roll+0"] == {22.5}
+    assert staggered.rows == pytest.approx(plain.rows, rel=0.25)  # no extra coarse rows: the same lattice, shifted
+    with pytest.raises(ValueError, match="stagger needs a coarse stage with azimuth_step"):
+        RollSearch(stagger=True).run(lambda r: NarrowWell(r), Chain([single_start_trust()]), Candidate(30.0))
+    with pytest.raises(ValueError, match="stagger must be true or false"):
+        RollSearch(stagger="yes")
+
+
+def test_grid_azimuth_offset_shifts_the_coarse_azimuths():
+    q = Quadratic(e0=30.0, a0=100.0)
+    res = GridSearch(azimuth_offset=22.5).run(q, Candidate(30.0))
+    coarse = sorted({e.azimuth for e in res.trace if e.stage == "grid:coarse"})
+    assert coarse == [22.5 + 45.0 * k for k in range(8)] and res.azimuth == pytest.approx(100.0, abs=5.0)
+    assert GridSearch(azimuth_offset=-22.5).azimuth_offset == 337.5
+    with pytest.raises(ValueError, match="azimuth_offset must be a finite"):
+        GridSearch(azimuth_offset=float("nan"))
