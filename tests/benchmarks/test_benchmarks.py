@@ -168,6 +168,8 @@ def test_masks_benchmark_prints_iou_beside_the_centred_box(capsys, tmp_path):
         s = summary[kind]
         assert s["images"] == 2 and 0.0 <= s["mean_iou"] <= 1.0 and 0.0 < s["box_mean_iou"] < 1.0
     assert summary["stripes"]["mean_iou"] > summary["stripes"]["box_mean_iou"]  # GrabCut beats no segmentation there
+    # the best of GrabCut's candidates bounds its choice: never below the chosen mask (before the refusal checks)
+    assert all(s["best_candidate_mean_iou"] >= s["mean_iou"] - 0.02 for s in summary.values()) and "best candidate" in out
 
 
 def test_photos_benchmark_puts_masks_and_baselines_side_by_side_and_resumes(capsys, tmp_path):

@@ -115,6 +115,26 @@ def test_grabcut_passes_over_candidates_that_run_into_the_frame():
         border_sides(inner, 0)
 
 
+def test_grabcut_keeps_a_clean_whole_object_over_a_part_a_tight_box_cut_off():
+    # the border seed found the whole object, cleanly (its surroundings unlike it); a tight box found only a
+    # distinctly coloured part of it, whose surroundings (the rest of the object) are even more unlike it
+    whole, part, other = np.zeros((100, 100), bool), np.zeros((100, 100), bool), np.zeros((100, 100), bool)
+    whole[20:80, 30:70], part[20:35, 30:70], other[40:60, 35:60] = True, True, True
+    masker = GrabCutMasker()
+    found = [(None, whole), (0.28, part)]
+    assert masker.choose(found, [0.85, 0.95]) == 0  # a part of the clean whole
+    assert GrabCutMasker(clean=None).choose(found, [0.85, 0.95]) == 1  # without the rule the part wins
+    assert masker.choose(found, [0.75, 0.95]) == 1  # the border seed's candidate is not clean: no rule
+    assert GrabCutMasker(part_area=0.2).choose(found, [0.85, 0.95]) == 1  # the part is 25% of the whole: not "smaller"
+    big = np.zeros((100, 100), bool)
+    big[15:85, 25:75] = True  # not inside the whole: not a part of it
+    assert masker.choose([(None, whole), (0.05, big)], [0.85, 0.95]) == 1
+    for bad in ({"clean": 1.5}, {"part_share": 0.0}, {"part_area": 2.0}):
+        with pytest.raises(ValueError):
+            GrabCutMasker(**bad)
+    assert GrabCutMasker().config()["clean"] == 0.8
+
+
 def test_separation_scores_a_mask_by_its_surroundings():
     from gen2sm.masks.grabcut import separation
 
