@@ -19,8 +19,9 @@ are passed over while any other is left; so is a box seed's candidate that is on
 border-seed candidate (one inside the frame scoring at least ``clean``: a tight box cuts a distinctly
 coloured part off an object, and the part's surroundings are then more unlike it than the whole
 object's). Of the rest, the border seed's is kept unless a box seed's scores more than
-``prefer_border_by`` above it, else the best-scoring one is (:meth:`GrabCutMasker.choose`). (A box seed may cut off a part of an object whose colours the
-outside also has; the margin keeps the border seed's whole object where the boxes gain little.)
+``prefer_border_by`` above it, else the best-scoring one is (:meth:`GrabCutMasker.choose`). (A box
+seed may cut off a part of an object whose colours the outside also has; the margin keeps the border
+seed's whole object where the boxes gain little.)
 
 The mask is brought back to the photo's resolution (bilinear, thresholded at one half), opened and
 closed with a small kernel, and checked (:func:`gen2sm.masks.base.check_mask`: the largest component
@@ -178,10 +179,11 @@ class GrabCutMasker(Masker):
         (:func:`separation`).
 
         Candidates that reach the frame (:meth:`reaches_frame`) are passed over while any other is left.
-        When the border seed's candidate is inside the frame and scores at least ``clean``, a box seed's
+        When the border seed's candidate is among those left and scores at least ``clean``, a box seed's
         candidate that is a part of it (``part_share``, ``part_area``) is passed over too. Of the rest, the
         border seed's is kept unless a box seed's scores more than ``prefer_border_by`` above it; else the
-        best-scoring one (the first of equals).
+        best-scoring one (the first of equals). When every candidate reaches the frame, all are left, the
+        border seed's included (with its margin and its parts rule).
 
         Example:
             >>> m = GrabCutMasker()
