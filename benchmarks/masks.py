@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from gen2sm.data.backgrounds import BACKGROUNDS, composite, textured_background  # noqa: E402
-from gen2sm.masks import MaskRefused, build_masker  # noqa: E402
+from gen2sm.masks import MaskRefused, build_masker, iou  # noqa: E402
 
 
 def centred_box(shape: tuple[int, int], area: int) -> np.ndarray:
@@ -38,10 +38,6 @@ def centred_box(shape: tuple[int, int], area: int) -> np.ndarray:
     y0, x0 = (h - side) // 2, (w - side) // 2
     m[y0:y0 + side, x0:x0 + side] = True
     return m
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max(1, (a | b).sum()))
 
 
 def best_candidate(masker, image: np.ndarray, mask: np.ndarray) -> float | None:

@@ -53,6 +53,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 from gen2sm import geometry  # noqa: E402
 from gen2sm.data.backgrounds import BACKGROUNDS, composite, textured_background  # noqa: E402
 from gen2sm.data.pairs import SyntheticPair  # noqa: E402
+from gen2sm.masks import iou  # noqa: E402
 from gen2sm.eval.metrics import random_azimuth_errors  # noqa: E402
 from gen2sm.eval.runner import REFUSED_ERROR  # noqa: E402
 
@@ -97,8 +98,7 @@ def _view(renderer, viewpoint, background: np.ndarray, mask: str):
     render = renderer.render(*viewpoint)
     photo = dataclasses.replace(render, image=composite(render, background))
     view = load_view(photo, mask=render.mask if mask == "true" else "auto")
-    used, true = np.asarray(view.original["mask"], bool), np.asarray(render.mask, bool)
-    return view.with_elevation(view.meta["looked_at_viewpoint"]["elevation"]), float((used & true).sum() / max(1, (used | true).sum()))
+    return view.with_elevation(view.meta["looked_at_viewpoint"]["elevation"]), iou(view.original["mask"], render.mask)
 
 
 def _row_setups(plain, essential, started) -> tuple:

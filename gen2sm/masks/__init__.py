@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from gen2sm.masks.base import Masker, MaskRefused, as_rgb_uint8, border_sides, check_mask
+from gen2sm.masks.base import Masker, MaskRefused, as_rgb_uint8, border_sides, check_mask, iou
 from gen2sm.masks.grabcut import GrabCutMasker
 from gen2sm.masks.rembg import RembgMasker
 
-__all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "GrabCutMasker", "RembgMasker", "build_masker", "plain_background",
+__all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "iou", "GrabCutMasker", "RembgMasker", "build_masker", "plain_background",
            "MASKERS"]
 
 #: the maskers by name

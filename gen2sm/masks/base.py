@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-__all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "as_rgb_uint8"]
+__all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "iou", "as_rgb_uint8"]
 
 
 class MaskRefused(ValueError):
@@ -76,6 +76,18 @@ class Masker(abc.ABC):
     def config(self) -> dict:
         """The settings that identify this masker (recorded with the views it masks)."""
         return {"name": self.name}
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two ``(H, W)`` bool masks, in [0, 1] (0 for two empty masks).
+
+    Example:
+        >>> a = np.zeros((4, 4), bool); a[:2] = True
+        >>> iou(a, a), iou(a, ~a), iou(a, np.ones((4, 4), bool))
+        (1.0, 0.0, 0.5)
+    """
+    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    return float((a & b).sum() / max(1, (a | b).sum()))
 
 
 def border_sides(mask: np.ndarray, margin: int = 1) -> int:

@@ -200,7 +200,8 @@ class GrabCutMasker(Masker):
         if len(found) != len(scores) or not found:
             raise ValueError(f"choose needs one score per candidate and at least one, got {len(found)} and {len(scores)}")
         inside = [i for i, (_, m) in enumerate(found) if not self.reaches_frame(m)] or list(range(len(found)))
-        if self.clean is not None and found[0][0] is None and inside[0] == 0 and scores[0] >= self.clean:
+        border_left = found[0][0] is None and inside[0] == 0  # the border seed's candidate is among those left
+        if self.clean is not None and border_left and scores[0] >= self.clean:
             whole = found[0][1]
             area = max(1, int(whole.sum()))
 
@@ -210,7 +211,7 @@ class GrabCutMasker(Masker):
 
             inside = [0] + [i for i in inside[1:] if not part_of_whole(found[i][1])]
         best = max(inside, key=lambda i: (scores[i], -i))
-        if found[0][0] is None and inside[0] == 0 and scores[best] <= scores[0] + self.prefer_border_by:
+        if border_left and scores[best] <= scores[0] + self.prefer_border_by:
             return 0
         return best
 
