@@ -676,20 +676,55 @@ def _intrinsics(K: Any, width: int, height: int) -> np.ndarray:
     return Km
 
 
+# Gaussian prefilter (pixels of the original) of the mask before it is turned, so that the turned
+# mask is the level set of an interpolated, anti-aliased silhouette rather than nearest pixels.
+ROLL_MASK_SIGMA = 0.5
+
+
 def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The camera turned by ``roll`` degrees about its optical axis, on a canvas that holds all of the image:
     ``(H, K', mask')`` with the homography ``H = K' R_z(roll) K⁻¹`` from the image to the canvas, the
-    canvas's intrinsics and the mask on it (nearest). The image itself is warped later, once, by the
-    look-at homography composed with ``H``."""
+    canvas's intrinsics and the mask on it. The image itself is warped later, once, by the look-at
+    homography composed with ``H``.
+
+    The turned mask decides the framing (its bbox, :func:`look_at_homography`), so it should be the
+    mask the turned camera would have seen. A nearest-pixel turn of a binary mask moves its edge by
+    up to 0.7 px and the bbox, an extreme, takes the outermost of those jags: at 128-px renders the
+    framing of a query turned back by its true roll then differed from the upright render's on 29 of
+    128 bbox sides (32 rolled queries), which moved the roll search's loss minimum near the pole
+    (``benchmarks/results/roll/README.md``). Instead the mask (near the object only) is blurred by a
+    Gaussian of ``ROLL_MASK_SIGMA`` = 0.5 px, warped bilinearly and kept where it is ``>= 0.5``: a
+    straight edge stays where it was to a small fraction of a pixel, and one-pixel specks vanish.
+    Should nothing be left (an object of a few pixels), the nearest-pixel turn is used.
+    """
     h, w = mask.shape
     side = int(np.ceil(np.hypot(w, h))) + 2
     K_new = K.copy()
     K_new[0, 2] += (side - w) / 2.0
     K_new[1, 2] += (side - h) / 2.0
     H = K_new @ geometry.rotation_z(roll).numpy() @ np.linalg.inv(K)
-    rolled = cv2.warpPerspective(mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST,
-                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    return H, K_new, rolled.astype(bool)
+    rolled = np.zeros((side, side), dtype=bool)
+    ys, xs = np.nonzero(mask)
+    if len(xs):
+        pad = 2 + int(np.ceil(3.0 * ROLL_MASK_SIGMA))
+        x0, y0 = max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0)
+        x1, y1 = min(int(xs.max()) + pad, w - 1), min(int(ys.max()) + pad, h - 1)
+        crop = cv2.GaussianBlur(mask[y0:y1 + 1, x0:x1 + 1].astype(np.float32), (0, 0), ROLL_MASK_SIGMA,
+                                borderType=cv2.BORDER_CONSTANT)
+        corners = np.array([[x0 - 1, y0 - 1, 1], [x1 + 1, y0 - 1, 1], [x0 - 1, y1 + 1, 1], [x1 + 1, y1 + 1, 1]], float) @ H.T
+        uv = corners[:, :2] / corners[:, 2:]
+        u0, v0 = (max(int(np.floor(c)), 0) for c in uv.min(axis=0))
+        u1, v1 = (min(int(np.ceil(c)), side - 1) for c in uv.max(axis=0))
+        if u1 >= u0 and v1 >= v0:
+            shift = np.array([[1.0, 0.0, -u0], [0.0, 1.0, -v0], [0.0, 0.0, 1.0]])
+            offset = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+            part = cv2.warpPerspective(crop, shift @ H @ offset, (u1 - u0 + 1, v1 - v0 + 1), flags=cv2.INTER_LINEAR,
+                                       borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            rolled[v0:v1 + 1, u0:u1 + 1] = part >= 0.5
+    if not rolled.any():
+        rolled = cv2.warpPerspective(mask.astype(np.uint8), H, (side, side), flags=cv2.INTER_NEAREST,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    return H, K_new, rolled
 
 
 def _warp_on_white(rgb: np.ndarray, mask: np.ndarray, H: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,8 @@
 
 import math
 
+import cv2
+
 import numpy as np
 import pytest
 import torch
@@ -142,3 +144,78 @@ def test_synthetic_pairs_roll_and_lower_hemisphere():
     assert all(-45.0 <= q.query[0] <= -10.0 for q in below)
     with pytest.raises(ValueError, match="query_roll"):
         synthetic_pairs(["procedural:1"], 2, query_roll=(10.0, -10.0))
+
+
+# -- the turned mask that frames a rolled view (gen2sm.images._roll_camera) -----------------------------
+def _convex_mask(vertices: np.ndarray, h: int, w: int) -> np.ndarray:
+    """The pixels whose centres lie inside a convex polygon (vertices clockwise on the screen, y down)."""
+    ys, xs = np.mgrid[0:h, 0:w].astype(float)
+    inside = np.ones((h, w), bool)
+    for (x0, y0), (x1, y1) in zip(vertices, np.roll(vertices, -1, axis=0)):
+        inside &= (x1 - x0) * (ys - y0) - (y1 - y0) * (xs - x0) >= 0
+    return inside
+
+
+def _bbox(mask: np.ndarray) -> np.ndarray:
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.min(), ys.min(), xs.max(), ys.max()])
+
+
+def _mapped(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    p = np.c_[points, np.ones(len(points))] @ H.T
+    return p[:, :2] / p[:, 2:]
+
+
+def test_turned_mask_of_a_quarter_turn_is_the_exact_rotation():
+    from gen2sm.images import _roll_camera
+
+    m = np.zeros((128, 128), bool)
+    m[30:50, 60:100] = True  # 40 x 20, off centre
+    m[50:70, 60:64] = True  # a 4-px leg: thin parts survive
+    H, K_new, turned = _roll_camera(m, K, 90.0)
+    off = int(K_new[0, 2] - K[0, 2])
+    assert off == K_new[1, 2] - K[1, 2] and turned.shape == (128 + 2 * off,) * 2
+    # R_z(90) about the principal point (64, 64), a pixel centre: (x, y) -> (64 - (y - 64), 64 + (x - 64))
+    expected = np.zeros_like(turned)
+    ys, xs = np.nonzero(m)
+    expected[64 + (xs - 64) + off, 64 - (ys - 64) + off] = True
+    np.testing.assert_array_equal(turned, expected)
+    np.testing.assert_allclose(_mapped(H, np.array([[80.0, 40.0]])), [[64 - (40 - 64) + off, 64 + (80 - 64) + off]])
+
+
+def test_turned_mask_frames_a_turned_back_polygon_like_the_upright_one():
+    """Turning a rolled polygon back gives the upright polygon's bbox on more sides than a nearest-pixel turn.
+
+    Both masks are exact (pixel centres inside the polygon); the framing (bbox) of the turned-back mask
+    should be the upright one's. A nearest-pixel turn jags the edge and the bbox takes the outermost jag.
+    """
+    from gen2sm.images import _roll_camera
+
+    angles = np.radians(np.arange(6) * 60.0 + 7.0)
+    radii = np.array([38.0, 30.0, 41.0, 27.0, 35.0, 33.0])
+    polygon = np.stack([67.0 + radii * np.cos(angles), 62.0 + radii * np.sin(angles)], 1)
+    upright = _bbox(_convex_mask(polygon, 128, 128))
+    wrong = {"turned": 0, "nearest": 0}
+    for rho in np.arange(-44.0, 45.0, 6.3):
+        rolled = _convex_mask(_mapped(K @ geometry.rotation_z(float(rho)).numpy() @ np.linalg.inv(K), polygon), 128, 128)
+        H, K_new, turned = _roll_camera(rolled, K, -float(rho))
+        nearest = cv2.warpPerspective(rolled.astype(np.uint8), H, turned.shape[::-1], flags=cv2.INTER_NEAREST) > 0
+        expected = upright + (K_new[0, 2] - K[0, 2])
+        wrong["turned"] += int(np.abs(_bbox(turned) - expected).sum())
+        wrong["nearest"] += int(np.abs(_bbox(nearest) - expected).sum())
+    # 15 turns x 4 sides; measured: 9 pixels off for the turned mask, 19 for nearest pixels
+    assert wrong["turned"] <= 12 and wrong["turned"] < wrong["nearest"], wrong
+
+
+def test_turned_mask_keeps_a_speck_and_an_object_at_the_border():
+    from gen2sm.images import _roll_camera
+
+    speck = np.zeros((64, 64), bool)
+    speck[10, 20] = True  # blurred below 0.5: the nearest-pixel turn is kept instead of nothing
+    assert _roll_camera(speck, K, 30.0)[2].sum() >= 1
+    edge = np.zeros((64, 64), bool)
+    edge[:, :12] = True  # touches three sides of the image
+    H, _, turned = _roll_camera(edge, K, 0.001)
+    corners = _mapped(H, np.array([[0.0, 0.0], [11.0, 63.0]]))
+    np.testing.assert_allclose(_bbox(turned)[[0, 1]], np.round(corners[0]), atol=1)
+    np.testing.assert_allclose(_bbox(turned)[[2, 3]], np.round(corners[1]), atol=1)
