@@ -21,6 +21,10 @@ and every objective draws the same fixed noise, so losses compare across rolls).
    (within ``separation`` degrees of azimuth) at a neighbouring roll (within ``step``) of a start
    already taken: the coarse grid's losses of a near-symmetric object's mirror basin, or of the
    roll-and-azimuth valley near the poles, are too close to trust the best one alone.
+   The ``midpoints`` best starts also start a run half-way to the better of their neighbouring rolls'
+   results in the same basin (roll, elevation and azimuth averaged): near the poles the true roll
+   and azimuth lie on a long valley between two coarse rolls, and a CMA-ES from one end settled in a
+   shallow dip of it (``benchmarks/results/roll/README.md``).
    The best start's CMA-ES then runs on for ``extra_iterations`` generations (screen all, converge one);
 3. the **rest of the viewpoint search** (the refinement) on the query at the best end's roll, from
    its viewpoint (the basins were compared in step 2, each with its own roll).
@@ -28,7 +32,7 @@ and every objective draws the same fixed noise, so losses compare across rolls).
 The estimated query roll is :math:`\psi = -\rho` (:attr:`gen2sm.estimator.PoseEstimate.roll`, in
 :meth:`gen2sm.data.synthetic.Renderer.render`'s convention), and the returned rotation includes it
 (:func:`gen2sm.geometry.relative_rotation`). Off by default (``roll=grid`` turns it on): it
-multiplies the grid's rows by the number of coarse rolls and adds ``(keep × iterations +
+multiplies the grid's rows by the number of coarse rolls and adds ``((keep + midpoints) × iterations +
 extra_iterations) × popsize`` candidates.
 """
 
@@ -78,11 +82,14 @@ class RollSearch:
             ``azimuth_step`` (a staggered lattice over roll and azimuth: a narrow azimuth basin that one
             roll's grid steps over is sampled at the neighbouring rolls, at no extra rows). Needs a coarse
             stage with ``azimuth_step`` and ``azimuth_offset`` (:class:`~gen2sm.search.GridSearch`).
+        midpoints: how many of the best starts also get a start half-way to their neighbouring roll
+            (module docstring); each costs ``iterations × popsize`` candidates. 0 turns it off.
     """
 
     def __init__(self, range: tuple[float, float] | list[float] = (-45.0, 45.0), step: float = 15.0,
                  iterations: int = 8, popsize: int = 12, sigma: float = 5.0, seed: int = 1, keep: int = 4,
-                 separation: float = 60.0, extra_iterations: int = 16, stagger: bool = False) -> None:
+                 separation: float = 60.0, extra_iterations: int = 16, stagger: bool = False,
+                 midpoints: int = 1) -> None:
         lo, hi = (float(v) for v in range)
         check_finite([lo, hi, step, sigma], "roll search settings")
         if not lo <= hi:
@@ -103,6 +110,7 @@ class RollSearch:
         if not isinstance(stagger, (bool, np.bool_)):
             raise ValueError(f"stagger must be true or false, got {stagger!r}")
         self.stagger = bool(stagger)
+        self.midpoints = check_nonnegative_int(midpoints, "midpoints")
 
     @property
     def coarse_rolls(self) -> list[float]:
@@ -143,7 +151,9 @@ class RollSearch:
         #    basins: near the poles a roll and an azimuth change look alike, so they are refined together
         rho, result = coarse_results[0]
         if self.iterations > 0:
-            runs = [self._joint(objective_for, rho0, r0, bounds, trace, progress) for rho0, r0 in self._starts(coarse_results)]
+            starts = self._starts(coarse_results)
+            starts += self._midpoints(starts, coarse_results)
+            runs = [self._joint(objective_for, rho0, r0, bounds, trace, progress) for rho0, r0 in starts]
             best = min(runs, key=lambda j: j.best[0])
             # the best start's CMA-ES runs on: its covariance has learnt the valley (near the poles a long
             # one, where a roll trades for an azimuth)
@@ -174,12 +184,8 @@ class RollSearch:
         (those evaluated in its trace), one per basin of neighbouring rolls (module docstring)."""
         entries = []  # (loss, order, roll, result)
         for rho, r in coarse_results:
-            entries.append((float(r.loss), len(entries), rho, r))
-            for e, a in r.alternatives:
-                losses = [ev.loss for ev in r.trace if abs(ev.elevation - e) < 1e-6 and azimuth_gap(ev.azimuth, a) < 1e-6]
-                if losses:  # an alternative the coarse stage did not evaluate cannot be ranked: skipped
-                    entries.append((float(min(losses)), len(entries), rho,
-                                    SearchResult(float(e), float(a), float(min(losses)), [], 0, r.d_radius)))
+            for point in self._points(r):
+                entries.append((float(point.loss), len(entries), rho, point))
         entries.sort(key=lambda item: (item[0], item[1]))
         starts: list[tuple[float, SearchResult]] = []
         for _, _, rho, r in entries:
@@ -190,6 +196,45 @@ class RollSearch:
                 continue  # the same basin at a neighbouring roll as a start already taken
             starts.append((rho, r))
         return starts
+
+    @staticmethod
+    def _points(r: SearchResult) -> list[SearchResult]:
+        """A coarse result and those of its alternatives that its trace evaluated (an alternative the coarse
+        stage did not evaluate cannot be ranked: left out), each with its loss, best of the trace."""
+        points = [r]
+        for e, a in r.alternatives:
+            losses = [ev.loss for ev in r.trace if abs(ev.elevation - e) < 1e-6 and azimuth_gap(ev.azimuth, a) < 1e-6]
+            if losses:
+                points.append(SearchResult(float(e), float(a), float(min(losses)), [], 0, r.d_radius))
+        return points
+
+    def _midpoints(self, starts: list[tuple[float, SearchResult]],
+                   coarse_results: list[tuple[float, SearchResult]]) -> list[tuple[float, SearchResult]]:
+        """Starts half-way between each of the best ``midpoints`` starts and the best point of the same basin
+        (azimuth within ``separation``) at a neighbouring coarse roll: ``(roll, SearchResult)`` pairs whose
+        roll, elevation and azimuth (on the circle) are the two ends' means; their loss is ``inf`` (not yet
+        evaluated: the joint CMA-ES's best is what it evaluates).
+
+        >>> a, b = SearchResult(60.0, 350.0, 2.0, [], 0), SearchResult(50.0, 20.0, 3.0, [], 0)
+        >>> [(rho, r.elevation, r.azimuth) for rho, r in RollSearch(midpoints=1)._midpoints([(0.0, a)], [(0.0, a), (15.0, b)])]
+        [(7.5, 55.0, 5.0)]
+        """
+        out: list[tuple[float, SearchResult]] = []
+        for rho0, r0 in starts[: self.midpoints]:
+            best: tuple[float, float, float, float] | None = None  # (loss, roll, elevation, azimuth)
+            for rho, r in coarse_results:
+                if abs(abs(rho - rho0) - self.step) > 1e-9:
+                    continue
+                for point in self._points(r):
+                    if azimuth_gap(point.azimuth, r0.azimuth) < self.separation and (best is None or point.loss < best[0]):
+                        best = (float(point.loss), float(rho), float(point.elevation), float(point.azimuth))
+            if best is None:
+                continue
+            gap = (best[3] - float(r0.azimuth) + 180.0) % 360.0 - 180.0
+            out.append((0.5 * (rho0 + best[1]), SearchResult(0.5 * (float(r0.elevation) + best[2]),
+                                                              (float(r0.azimuth) + 0.5 * gap) % 360.0,
+                                                              float("inf"), [], 0, r0.d_radius)))
+        return out
 
     def _joint(self, objective_for: Callable[[float], Any], rho: float, start: SearchResult, bounds: Bounds,
                trace: list[Evaluation], progress: bool) -> _Joint:

@@ -73,18 +73,23 @@ def test_coarse_rolls_and_bad_settings():
         RollSearch(keep=0)
     with pytest.raises(ValueError, match=r"separation must be in \[0, 180\]"):
         RollSearch(separation=200.0)
+    with pytest.raises(ValueError, match="midpoints must be an integer >= 0"):
+        RollSearch(midpoints=-1)
 
 
 def test_keep_starts_the_joint_search_from_several_rolls():
     search = Chain([GridSearch(), single_start_trust()])
     def joint_evaluations(**kw):
-        res = RollSearch(**{"step": 45.0, "iterations": 2, "popsize": 4, "keep": 2, "extra_iterations": 0, **kw}).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
+        res = RollSearch(**{"step": 45.0, "iterations": 2, "popsize": 4, "keep": 2, "extra_iterations": 0, "midpoints": 0,
+                            **kw}).run(lambda r: RolledQuadratic(r), search, Candidate(30.0))
         return len([e for e in res.trace if ":cma:" in e.stage])
 
     assert joint_evaluations(separation=0.0) == 2 * 2 * 4  # two joint runs of 2 x 4
     assert joint_evaluations() == 1 * 2 * 4  # the second best is the same basin at a neighbouring roll
     # the best start's CMA-ES runs on for 3 more generations, the other start's does not
     assert joint_evaluations(separation=0.0, extra_iterations=3) == 2 * 2 * 4 + 3 * 4
+    # a midpoint start is one more joint run (the best start's neighbouring roll has a point in its basin)
+    assert joint_evaluations(midpoints=1) == 2 * 2 * 4
 
 
 def _coarse(el, az, loss, alternatives=()):
@@ -153,3 +158,48 @@ def test_grid_azimuth_offset_shifts_the_coarse_azimuths():
     assert GridSearch(azimuth_offset=-22.5).azimuth_offset == 337.5
     with pytest.raises(ValueError, match="azimuth_offset must be a finite"):
         GridSearch(azimuth_offset=float("nan"))
+
+
+def test_midpoint_starts_half_way_to_the_better_neighbouring_roll_in_the_basin():
+    coarse = [(-45.0, _coarse(60.0, 240.0, 1.0, [(75.0, 45.0, 5.0)])),
+              (-30.0, _coarse(60.0, 255.0, 1.2)),
+              (-60.0, _coarse(-60.0, 100.0, 0.5, [(45.0, 230.0, 1.5)])),  # best point in another basin; 1.5 in it
+              (-15.0, _coarse(60.0, 270.0, 0.9))]  # the same basin, but two rolls away
+    search = RollSearch(step=15.0, keep=2)
+    starts = search._starts(sorted(coarse, key=lambda c: c[1].loss))
+    mids = search._midpoints([(-45.0, coarse[0][1])], coarse)
+    assert [(rho, r.elevation, r.azimuth, r.loss) for rho, r in mids] == [(-37.5, 60.0, 247.5, float("inf"))]
+    # the neighbour's alternative counts when it is the better point of the basin; azimuths meet across 0
+    coarse[1] = (-30.0, _coarse(-20.0, 100.0, 0.1, [(40.0, 350.0, 0.8)]))
+    first = (-45.0, _coarse(60.0, 20.0, 1.0))
+    assert [(rho, r.elevation, r.azimuth) for rho, r in search._midpoints([first], coarse)] == [(-37.5, 50.0, 5.0)]
+    assert RollSearch(step=15.0, midpoints=0)._midpoints(starts, coarse) == []
+    assert RollSearch(step=15.0, separation=0.0)._midpoints([first], coarse) == []  # no point in its basin
+
+
+class ValleyWell(Quadratic):
+    """Near a pole: a long valley where a roll trades for an azimuth (azimuth = 285 + de-roll), a shallow dip at
+    the coarse roll -45 and the true minimum, narrow and deep, between the coarse rolls -45 and -30."""
+
+    def __init__(self, rho, **kw):
+        super().__init__(e0=60.0, a0=0.0, a=1e-3, b=0.0, **kw)
+        self.rho = rho
+
+    def __call__(self, elevation, azimuth, d_radius=None, terms=None):
+        import math
+
+        base = super().__call__(elevation, azimuth, d_radius, terms)
+        az = torch.as_tensor(azimuth, dtype=torch.float64)
+        off = torch.remainder(az - (285.0 + self.rho) + 180.0, 360.0) - 180.0  # across the valley
+        along = self.rho + 37.0
+        valley = 1.0 + 1e-2 * off ** 2 - 0.3 * math.exp(-((self.rho + 46.0) / 2.5) ** 2)
+        return base + valley - 0.9 * math.exp(-(along / 2.5) ** 2) * torch.exp(-(off / 3.0) ** 2)
+
+
+def test_a_midpoint_start_finds_a_minimum_between_two_coarse_rolls_of_a_valley():
+    search = Chain([GridSearch(azimuth_rounds=((-30.0, -15.0, 15.0, 30.0),)), single_start_trust(iterations=10)])
+    settings = dict(range=(-45.0, 45.0), step=15.0, iterations=6, popsize=8, extra_iterations=6, keep=2)
+    ends = RollSearch(**settings, midpoints=0).run(lambda r: ValleyWell(r), search, Candidate(60.0))
+    mid = RollSearch(**settings).run(lambda r: ValleyWell(r), search, Candidate(60.0))
+    assert ends.loss > 0.5 and abs(ends.roll + 37.0) > 5.0  # stuck in the dip at the coarse roll
+    assert mid.loss < 0.3 and mid.roll == pytest.approx(-37.0, abs=1.5)

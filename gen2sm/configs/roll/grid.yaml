@@ -14,3 +14,4 @@ seed: 1
 keep: 4             # the joint CMA-ES starts from the best 4 of all coarse rolls and their azimuth basins
 separation: 60.0    # ... one per basin (azimuth within this) of neighbouring rolls
 stagger: false      # true: every other roll's coarse azimuths shifted by half a step (a staggered lattice)
+midpoints: 1        # the best start also starts half-way to its neighbouring roll's best point in its basin
