@@ -11,7 +11,12 @@ For pair ``--pair`` of the same pair set as ``benchmarks/oracle_accuracy.py`` (t
    coarse stage alone — its best viewpoint, loss and other basins — and the loss at the truth's
    viewpoint at that roll (does the grid see the true basin?);
 3. with ``--scan-roll RHO``: the loss along azimuth every ``--scan-step`` degrees at
-   ``--scan-elevations`` (default: the truth's), the query de-rolled by ``RHO``.
+   ``--scan-elevations`` (default: the truth's), the query de-rolled by ``RHO``;
+4. with ``--line EL,AZ,RHO EL,AZ,RHO``: the loss at ``--line-points`` points on the straight line
+   through two (elevation, azimuth, de-roll) points, from half its length before the first to half
+   after the second (``truth`` for either is the truth): the roll–azimuth valley near a pole;
+5. with ``--joint-from EL,AZ,RHO ...``: the roll search's joint CMA-ES (``roll=grid``'s settings,
+   its extra generations included) from each of these starts, and where it ends.
 
 Example (the 83.8° miss of ``benchmarks/results/roll/``)::
 
@@ -57,8 +62,13 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--scan-roll", type=float, default=None, help="scan the loss along azimuth with the query de-rolled by this")
     p.add_argument("--scan-elevations", type=float, nargs="+", default=None)
     p.add_argument("--scan-step", type=float, default=7.5)
+    p.add_argument("--line", nargs=2, default=None, metavar="EL,AZ,RHO", help="scan the loss along the line through two points")
+    p.add_argument("--line-points", type=int, default=17)
+    p.add_argument("--joint-from", nargs="+", default=None, metavar="EL,AZ,RHO", help="run the joint CMA-ES from these starts")
     p.add_argument("--threads", type=int, default=2)
     args = p.parse_args(argv)
+    line = None if args.line is None else [a if a == "truth" else _triple(p, a, "--line") for a in args.line]
+    starts = [_triple(p, spec, "--joint-from") for spec in args.joint_from or []]
     torch.set_num_threads(args.threads)
     # object names as given: the oracle's load_mesh resolves "pybullet:PATH" and "procedural:SEED"
     pairs = synthetic_pairs(list(args.objects), args.queries, seed=args.seed,
@@ -78,8 +88,11 @@ def main(argv: list[str] | None = None) -> dict:
     truth = (float(upright["elevation"]), (float(upright["azimuth"]) - float(reference.meta["looked_at_viewpoint"]["azimuth"])) % 360.0)
     t = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
 
+    def rolled_objective(rho: float):
+        return est.score.objective(est.backbone, state, query.rolled(rho))
+
     def objective(rho: float):
-        return SearchStrategy.stage_of(est.score.objective(est.backbone, state, query.rolled(rho)), "search")
+        return SearchStrategy.stage_of(rolled_objective(rho), "search")
 
     def value(f, el: float, az: float) -> float:
         """The loss of ``f`` at one viewpoint."""
@@ -122,7 +135,40 @@ def main(argv: list[str] | None = None) -> dict:
             v = torch.as_tensor(v).double().numpy()
             out["scan"][float(el)] = [[float(a), float(x)] for a, x in zip(azimuths, v)]
             print(f"    elevation {el:6.1f}: " + " ".join(f"{a:g}:{x:.2g}" for a, x in zip(azimuths, v)))
+    if line is not None:
+        truth3 = np.array([truth[0], truth[1], -pair.query_roll])
+        ends = [truth3 if a == "truth" else np.array(a) for a in line]
+        ends[1][1] = ends[0][1] + ((ends[1][1] - ends[0][1] + 180.0) % 360.0 - 180.0)  # the short way round
+        out["line"] = []
+        print("  loss along the line (elevation, azimuth, de-roll):")
+        for s in np.linspace(-0.5, 1.5, args.line_points):
+            e, a, rho = ends[0] + s * (ends[1] - ends[0])
+            v = loss(float(rho), float(e), float(a) % 360.0)
+            out["line"].append([float(s), float(e), float(a) % 360.0, float(rho), v])
+            print(f"    {s:5.2f}: ({e:6.2f}, {a % 360.0:7.2f}, {rho:+7.2f}) loss {v:.3g}")
+    if starts:
+        if est.roll is None:
+            p.error("--joint-from needs roll=grid among the overrides")
+        from gen2sm.search.base import SearchResult
+
+        out["joint"] = []
+        print("  the joint CMA-ES from given starts (elevation, azimuth, de-roll):")
+        for el, az, rho in starts:
+            joint = est.roll._joint(rolled_objective, rho, SearchResult(el, az, float("inf"), [], 0, 0.0), est.bounds, [], False)
+            est.roll._generations(joint, rolled_objective, est.roll.extra_iterations, est.bounds, [], False)
+            v, e, a, r = joint.best
+            out["joint"].append({"start": [el, az, rho], "end": [e, a, r], "loss": v})
+            print(f"    from ({el:.1f}, {az:.1f}, {rho:+.1f}): ({e:.2f}, {a:.2f}, {r:+.2f}) loss {v:.3g}")
     return out
+
+
+def _triple(p: argparse.ArgumentParser, spec: str, flag: str) -> tuple[float, float, float]:
+    """Three comma-separated numbers, or the parser's error naming ``flag``."""
+    try:
+        a, b, c = (float(x) for x in spec.split(","))
+    except ValueError:
+        p.error(f"{flag} takes three comma-separated numbers, got {spec!r}")
+    return a, b, c
 
 
 if __name__ == "__main__":

@@ -546,7 +546,8 @@ def load_view(
             side (a smaller one holds too little to estimate a pose from).
         roll: in-plane roll in degrees: the image is first turned about its principal point as if
             its camera were turned about the optical axis, ``x_new = R_z(roll) x_orig``, onto a
-            canvas large enough to hold all of it (:attr:`View.roll`); 0 (default) leaves it as taken.
+            canvas large enough to hold all of it (:attr:`View.roll`), and framed by the bbox of the
+            turned mask, anti-aliased (:func:`_roll_camera`); 0 (default) leaves it as taken.
 
     Returns:
         The :class:`View`.
@@ -677,7 +678,8 @@ def _intrinsics(K: Any, width: int, height: int) -> np.ndarray:
 
 
 # Gaussian prefilter (pixels of the original) of the mask before it is turned, so that the turned
-# mask is the level set of an interpolated, anti-aliased silhouette rather than nearest pixels.
+# mask is the level set of an interpolated, anti-aliased silhouette rather than nearest pixels
+# (0: nearest pixels, the rule before 2026-12-23; ``benchmarks/roll_framing.py`` compares them).
 ROLL_MASK_SIGMA = 0.5
 
 
@@ -705,7 +707,7 @@ def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarr
     H = K_new @ geometry.rotation_z(roll).numpy() @ np.linalg.inv(K)
     rolled = np.zeros((side, side), dtype=bool)
     ys, xs = np.nonzero(mask)
-    if len(xs):
+    if len(xs) and ROLL_MASK_SIGMA > 0:
         pad = 2 + int(np.ceil(3.0 * ROLL_MASK_SIGMA))
         x0, y0 = max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0)
         x1, y1 = min(int(xs.max()) + pad, w - 1), min(int(ys.max()) + pad, h - 1)

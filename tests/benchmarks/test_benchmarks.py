@@ -226,3 +226,44 @@ def test_loss_probe_runs(capsys):
     (scan,) = out["scan"].values()
     assert [a for a, _ in scan] == [0.0, 90.0, 180.0, 270.0]
     assert "loss along azimuth" in capsys.readouterr().out
+
+
+def test_loss_probe_line_and_joint_starts(capsys):
+    pytest.importorskip("pyrender")
+    out = load("loss_probe").main(
+        ["--objects", "procedural:0", "--queries", "1", "--pair", "0", "--line", "truth", "30,350,5", "--line-points", "5",
+         "--joint-from", "20,10,0", "--", "n_views=4", "score=one_side", "roll=grid", "roll.range=[0,15]", "roll.iterations=1",
+         "roll.extra_iterations=1", "roll.popsize=2", "roll.keep=1"])
+    truth = out["truth"]
+    assert [round(row[0], 2) for row in out["line"]] == [-0.5, 0.0, 0.5, 1.0, 1.5]
+    at_truth = out["line"][1]  # s = 0 is the first point, the truth
+    assert at_truth[1:4] == pytest.approx([truth["elevation"], truth["azimuth"], -truth["roll"]])
+    assert at_truth[4] == pytest.approx(truth["loss"], rel=1e-6)
+    assert out["line"][3][1:4] == pytest.approx([30.0, 350.0, 5.0])
+    (joint,) = out["joint"]
+    assert joint["start"] == [20.0, 10.0, 0.0] and np.isfinite(joint["loss"]) and len(joint["end"]) == 3
+    assert "the joint CMA-ES from given starts" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        load("loss_probe").main(["--objects", "procedural:0", "--queries", "1", "--pair", "0", "--line", "truth", "1,2"])
+
+
+def test_roll_framing_compares_turned_mask_rules(capsys):
+    pytest.importorskip("pyrender")
+    from gen2sm import images
+
+    before = images.ROLL_MASK_SIGMA
+    out = load("roll_framing").main(["--objects", "procedural:0", "--queries", "2", "--seed", "3", "--sigmas", "0", "0.5",
+                                     "--render-size", "64", "--resolution", "16", "--threads", "1"])
+    assert images.ROLL_MASK_SIGMA == before  # the module's rule is restored
+    assert len(out["pairs"]) == 2 and set(out["summary"]) == {0.0, 0.5}
+    for s in out["summary"].values():
+        assert 0 <= s["pairs_framed_alike"] <= 2 and s["bbox_pixels_off"] >= 0
+        assert 0.0 <= s["median_mse"] <= s["max_mse"] and np.isfinite(s["mean_mse"])
+    assert set(out["pairs"][0]["rules"][0.5]) == {"bbox_pixels_off", "mse"}
+    assert "nearest pixels" in capsys.readouterr().out
+    # unrolled queries are not turned at all: framed exactly alike, by either rule
+    flat = load("roll_framing").main(["--objects", "procedural:0", "--queries", "2", "--seed", "3", "--sigmas", "0", "0.5",
+                                      "--render-size", "64", "--resolution", "16", "--query-roll", "0", "0", "--threads", "1"])
+    assert all(s["bbox_pixels_off"] == 0 and s["max_mse"] == 0.0 and s["pairs_framed_alike"] == 2 for s in flat["summary"].values())
+    with pytest.raises(SystemExit):
+        load("roll_framing").main(["--objects", "procedural:0", "--sigmas", "-1"])
