@@ -692,8 +692,8 @@ def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarr
     The turned mask decides the framing (its bbox, :func:`look_at_homography`), so it should be the
     mask the turned camera would have seen. A nearest-pixel turn of a binary mask moves its edge by
     up to 0.7 px and the bbox, an extreme, takes the outermost of those jags: at 128-px renders the
-    framing of a query turned back by its true roll then differed from the upright render's on 29 of
-    128 bbox sides (32 rolled queries), which moved the roll search's loss minimum near the pole
+    framing of a query turned back by its true roll then differed from the upright render's by 29
+    pixels summed over 128 bbox sides (32 rolled queries), which moved the roll search's loss minimum near the pole
     (``benchmarks/results/roll/README.md``). Instead the mask (near the object only) is blurred by a
     Gaussian of ``ROLL_MASK_SIGMA`` = 0.5 px, warped bilinearly and kept where it is ``>= 0.5``: a
     straight edge stays where it was to a small fraction of a pixel, and one-pixel specks vanish.
