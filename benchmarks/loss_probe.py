@@ -36,11 +36,12 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own _pair_set
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from gen2sm import Gen2SM, load_view  # noqa: E402
-from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
 from gen2sm.search.base import Candidate, SearchStrategy  # noqa: E402
+from _pair_set import add_pair_set_arguments, pair_set  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -51,12 +52,7 @@ def main(argv: list[str] | None = None) -> dict:
         argv, overrides = argv[:i], argv[i + 1:]
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", default="light")
-    p.add_argument("--objects", nargs="+", required=True)
-    p.add_argument("--queries", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--reference-elevation", type=float, nargs=2, default=(5.0, 45.0))
-    p.add_argument("--query-elevation", type=float, nargs=2, default=(-45.0, 75.0))
-    p.add_argument("--query-roll", type=float, nargs=2, default=(-45.0, 45.0))
+    add_pair_set_arguments(p)
     p.add_argument("--pair", type=int, required=True, help="index of the pair in the set (0-based, the table's order)")
     p.add_argument("--coarse", action="store_true", help="the coarse stage at every coarse roll")
     p.add_argument("--scan-roll", type=float, default=None, help="scan the loss along azimuth with the query de-rolled by this")
@@ -70,14 +66,14 @@ def main(argv: list[str] | None = None) -> dict:
     line = None if args.line is None else [a if a == "truth" else _triple(p, a, "--line") for a in args.line]
     starts = [_triple(p, spec, "--joint-from") for spec in args.joint_from or []]
     torch.set_num_threads(args.threads)
-    # object names as given: the oracle's load_mesh resolves "pybullet:PATH" and "procedural:SEED"
-    pairs = synthetic_pairs(list(args.objects), args.queries, seed=args.seed,
-                            reference_elevation=tuple(args.reference_elevation), query_elevation=tuple(args.query_elevation),
-                            query_roll=tuple(args.query_roll))
+    pairs = pair_set(args)
     if not 0 <= args.pair < len(pairs):
         p.error(f"--pair must be in [0, {len(pairs)}): the set has {len(pairs)} pairs")
     pair = pairs[args.pair]
     est = Gen2SM.from_config(args.preset, ["backbone=oracle", f"backbone.mesh={pair.object}", "progress=false", *overrides])
+    for flag, wanted in (("--coarse", args.coarse), ("--joint-from", starts)):
+        if wanted and est.roll is None:  # before the estimate, which is the slow part
+            p.error(f"{flag} needs roll=grid among the overrides")
     renderer = est.backbone.renderer
     reference = load_view(renderer.render(*pair.reference))
     reference = reference.with_elevation(reference.meta["looked_at_viewpoint"]["elevation"])
@@ -111,8 +107,6 @@ def main(argv: list[str] | None = None) -> dict:
         e = out[k]
         print(f"  {k:<8} elevation {e['elevation']:7.2f}  azimuth {e['azimuth']:7.2f}  roll {e['roll']:7.2f}  loss {e['loss']:.4g}")
     if args.coarse:
-        if est.roll is None:
-            p.error("--coarse needs roll=grid among the overrides")
         coarse = est.search.strategies[0] if hasattr(est.search, "strategies") else est.search
         out["coarse"] = []
         print("  coarse stage per coarse de-roll:")
@@ -147,8 +141,6 @@ def main(argv: list[str] | None = None) -> dict:
             out["line"].append([float(s), float(e), float(a) % 360.0, float(rho), v])
             print(f"    {s:5.2f}: ({e:6.2f}, {a % 360.0:7.2f}, {rho:+7.2f}) loss {v:.3g}")
     if starts:
-        if est.roll is None:
-            p.error("--joint-from needs roll=grid among the overrides")
         from gen2sm.search.base import SearchResult
 
         out["joint"] = []

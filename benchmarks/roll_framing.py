@@ -25,20 +25,16 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # the benchmarks' own _pair_set
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from gen2sm import images, load_view  # noqa: E402
-from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
+from _pair_set import add_pair_set_arguments, pair_set  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--objects", nargs="+", required=True)
-    p.add_argument("--queries", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--reference-elevation", type=float, nargs=2, default=(5.0, 45.0))
-    p.add_argument("--query-elevation", type=float, nargs=2, default=(-45.0, 75.0))
-    p.add_argument("--query-roll", type=float, nargs=2, default=(-45.0, 45.0))
+    add_pair_set_arguments(p)
     p.add_argument("--sigmas", type=float, nargs="+", default=[0.0, images.ROLL_MASK_SIGMA])
     p.add_argument("--render-size", type=int, default=128)
     p.add_argument("--resolution", type=int, default=32)
@@ -50,9 +46,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     from gen2sm.backbones.oracle import OracleBackbone
 
-    pairs = synthetic_pairs(list(args.objects), args.queries, seed=args.seed,
-                            reference_elevation=tuple(args.reference_elevation), query_elevation=tuple(args.query_elevation),
-                            query_roll=tuple(args.query_roll))
+    pairs = pair_set(args)
     oracles: dict[str, OracleBackbone] = {}
     rows = []
     saved = images.ROLL_MASK_SIGMA
