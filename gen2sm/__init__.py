@@ -11,6 +11,16 @@ from gen2sm.estimator import Gen2SM, PoseEstimate
 from gen2sm.images import View, load_view
 from gen2sm.scores.state import ReferenceState
 
-__version__ = "0.1.0"
+def _version() -> str:
+    """The installed distribution's version (its metadata), or ``"0+unknown"`` for a source tree that was never installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gen2sm")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+__version__ = _version()
 
 __all__ = ["Gen2SM", "PoseEstimate", "ReferenceState", "View", "load_view", "__version__"]

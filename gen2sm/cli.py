@@ -5,7 +5,7 @@
     gen2sm estimate REF QUERY [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json] [--devices N --accelerator cpu|gpu|auto]
     gen2sm prepare REF OUT_DIR [--ref-elevation DEG] [--config NAME] [KEY=VALUE ...] [--json] [--export-views DIR]
     gen2sm convert CKPT OUT_DIR [--ema] [--image-encoder DIR] [--original-config YAML]
-    gen2sm train CONFIG [KEY=VALUE ...]
+    gen2sm train RECIPE|CONFIG [KEY=VALUE ...]
     gen2sm train-depth OUT_DIR [--objects N] [--views V] [--steps S]
     gen2sm diagnose [MODEL] [--first-seed S] [--objects N] [--views V] [--predictor NAME ...] [--json]
     gen2sm elevation IMAGE [--mask PATH] [--config NAME] [KEY=VALUE ...] [--json]
@@ -18,7 +18,10 @@
 views are then reused, not generated again). ``KEY=VALUE`` are Hydra overrides of the composed
 configuration (``--config`` names a preset or a YAML file), exactly as for
 ``Gen2SM.from_config(NAME, overrides=[...])``, e.g. ``backbone=oracle backbone.mesh=duck n_views=16``.
-Errors in the input exit with status 2 and a one-line message. Progress bars go to stderr.
+Errors in the input (bad images, output paths that are files, unknown or mistyped settings, a GPU
+asked for where none is) exit with status 2 and a one-line message, checked before any model is
+built where they can be; warnings are printed as one line each. Progress bars go to stderr.
+Every command's ``--help`` ends with examples (:data:`EXAMPLES`).
 
 ``estimate --devices N`` (N > 1) launches Lightning Fabric (DDP, the same launch as ``eval``; CPU
 processes talk over gloo) and shards the query's candidate evaluations over the N processes
@@ -35,16 +38,75 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["build_parser", "main"]
+__all__ = ["EXAMPLES", "build_parser", "main"]
+
+#: example command lines of each command, shown at the end of its ``--help``; the tests compose the
+#: overrides of every one on the installed wheel, and run the ``estimate``, ``prepare`` and
+#: ``elevation`` ones with ``backbone=tiny_random`` substituted (``tests/packaging/test_wheel.py``)
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "estimate": (
+        "gen2sm estimate ref.png query.png --ref-elevation 30 backbone=zero123_xl backbone.path=weights/zero123-xl",
+        "gen2sm estimate ref.png query.png --ref-elevation 30 --config light search=cma_sgd score.n_samples=4",
+        "gen2sm estimate ref.png query.png --json elevation=one2345 elevation.repeats=2",
+        "gen2sm estimate prepared query.png --json",
+    ),
+    "prepare": (
+        "gen2sm prepare ref.png prepared --ref-elevation 30 backbone=zero123_xl backbone.path=weights/zero123-xl",
+        "gen2sm prepare ref.png prepared --ref-elevation 30 generator=zero123plus generator.path=weights/zero123plus-v1.2",
+        "gen2sm prepare ref.png prepared --ref-elevation 30 n_views=16 --export-views views",
+    ),
+    "elevation": (
+        "gen2sm elevation ref.png backbone=zero123_xl backbone.path=weights/zero123-xl",
+        "gen2sm elevation ref.png --json elevation.repeats=2 elevation.matcher=sift",
+    ),
+    "eval": (
+        "gen2sm eval data/gso --out gso.jsonl --config light backbone=zero123_xl backbone.path=weights/zero123-xl",
+        "gen2sm eval data/navi --out navi.jsonl --protocol paper --devices 2 backbone=zero123_xl",
+        "gen2sm eval data/gso --out essential.jsonl --method essential initializer.matcher=sift",
+    ),
+    "train": (
+        "gen2sm train shipped",
+        "gen2sm train shipped_warp trainer.max_steps=100 run_dir=runs/short",
+    ),
+    "convert": ("gen2sm convert 105000.ckpt weights/zero123-105000",),
+    "train-depth": ("gen2sm train-depth runs/depth_net --objects 300 --views 8 --steps 1500",),
+    "diagnose": ("gen2sm diagnose", "gen2sm diagnose --predictor model copy sphere splat"),
+    "demo": ("gen2sm demo", "gen2sm demo --out demo_out --unknown-elevations"),
+    "pairs": ("gen2sm pairs data/gso --out pairs.jsonl",),
+    "report": ("gen2sm report gso.jsonl essential.jsonl --out report",),
+}
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, except that paragraphs indented by two spaces (the examples) are kept as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n\n".join(para if para.startswith(("  ", "examples:")) else super(_HelpFormatter, self)._fill_text(
+            para, width, indent) for para in text.split("\n\n"))
+
+
+def _epilog(command: str, text: str = "") -> str:
+    """A command's epilog: ``text`` (wrapped) and its :data:`EXAMPLES` (as written)."""
+    examples = "\n".join(f"  {line}" for line in EXAMPLES.get(command, ()))
+    return "\n\n".join(part for part in (text, "examples:\n" + examples) if part) if examples else text
+
+
+def _add_parser(sub: Any, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+    """A sub-command's parser with the shared help formatter and its examples in the epilog."""
+    return sub.add_parser(name, formatter_class=_HelpFormatter, epilog=_epilog(name, kwargs.pop("epilog", "")), **kwargs)
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
-    """``--config``: the preset or YAML file the configuration is composed from."""
-    p.add_argument("--config", default="paper", help="preset name (paper, light) or a YAML file (default: paper)")
+    """``--config``: the preset or YAML file the configuration is composed from (the presets listed from the config folder)."""
+    from gen2sm.config import available
+
+    p.add_argument("--config", default="paper", metavar="NAME|YAML",
+                   help=f"preset name ({', '.join(available('preset'))}) or a YAML file of the user's (default: paper)")
 
 
 def _add_quiet(p: argparse.ArgumentParser, help: str = "no progress bars") -> None:
@@ -75,16 +137,17 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--save-masks", default=None, metavar="DIR",
                    help="write the mask used for each image as DIR/<image stem>_mask.png (8-bit, 255 = object, the image's resolution)")
     _add_quiet(p)
-    p.epilog = (
-        "KEY=VALUE arguments after the positional ones are configuration overrides, e.g. "
-        "backbone=oracle backbone.mesh=duck n_views=16 score.n_samples=4 search=cma_sgd"
-    )
+
+
+#: the epilog of the commands that take configuration overrides
+_OVERRIDES_EPILOG = ("KEY=VALUE arguments after the positional ones are configuration overrides, e.g. "
+                     "backbone=oracle backbone.mesh=duck n_views=16 score.n_samples=4 search=cma_sgd")
 
 
 def _estimate_parser(sub: Any) -> None:
     """``gen2sm estimate REF QUERY``."""
-    est = sub.add_parser(
-        "estimate",
+    est = _add_parser(
+        sub, "estimate", epilog=_OVERRIDES_EPILOG,
         usage="gen2sm estimate [options] REF QUERY [KEY=VALUE ...]",
         help="estimate the query's viewpoint relative to the reference",
         description="Estimate the query camera's elevation and azimuth relative to the reference, and the relative rotation.",
@@ -106,11 +169,12 @@ def _estimate_parser(sub: Any) -> None:
 
 def _prepare_parser(sub: Any) -> None:
     """``gen2sm prepare REF OUT_DIR``."""
-    prep = sub.add_parser(
-        "prepare",
+    prep = _add_parser(
+        sub, "prepare", epilog=_OVERRIDES_EPILOG,
         usage="gen2sm prepare [options] REF OUT_DIR [KEY=VALUE ...]",
         help="generate and save a reference's intermediate views for reuse",
-        description="Prepare a reference once (the expensive generation) and save it to OUT_DIR.",
+        description="Prepare a reference once (the expensive generation) and save it to OUT_DIR. Without "
+        "--ref-elevation (and none known to the image) its elevation is estimated with elevation=one2345, as in 'estimate'.",
     )
     prep.add_argument("ref", metavar="REF", help="reference image")
     prep.add_argument("out_dir", metavar="OUT_DIR", help="folder to write (state.safetensors, state.json, a contact sheet)")
@@ -122,8 +186,8 @@ def _prepare_parser(sub: Any) -> None:
 
 def _convert_parser(sub: Any) -> None:
     """``gen2sm convert CKPT OUT_DIR``."""
-    conv = sub.add_parser(
-        "convert",
+    conv = _add_parser(
+        sub, "convert",
         help="convert an original Zero123 checkpoint (.ckpt) to a diffusers-format folder",
         description="Convert an original LDM Zero123 checkpoint (105000.ckpt, zero123-xl.ckpt, stable_zero123.ckpt) "
         "to a diffusers-format folder for backbone.path=OUT_DIR. The checkpoint is read with weights_only=True.",
@@ -133,26 +197,35 @@ def _convert_parser(sub: Any) -> None:
     conv.add_argument("--ema", action="store_true", help="use the EMA weights of the UNet (the official Gen2SM code does not)")
     conv.add_argument("--image-encoder", default=None, metavar="DIR", help="CLIPVisionModelWithProjection folder, if the checkpoint has no CLIP tower")
     conv.add_argument("--original-config", default=None, metavar="YAML", help="original LDM config (default: Zero123's)")
-    conv.add_argument("--layout", default="cc_projection", choices=["cc_projection", "clip_camera_projection"])
-    conv.add_argument("--dtype", default="float32", choices=["float32", "float16", "bfloat16"])
+    conv.add_argument("--layout", default="cc_projection", choices=["cc_projection", "clip_camera_projection"],
+                      help="the written folder's camera-projection layout: cc_projection (default; the kxic/zero123-* "
+                      "folders' layout, weights projection.*) or clip_camera_projection (the bennyguo/zero123-*-diffusers "
+                      "layout, weights proj.*)")
+    conv.add_argument("--dtype", default="float32", choices=["float32", "float16", "bfloat16"],
+                      help="dtype of the written weights (default float32)")
 
 
 def _train_parser(sub: Any) -> None:
     """``gen2sm train CONFIG``."""
-    train = sub.add_parser(
-        "train",
-        usage="gen2sm train CONFIG [KEY=VALUE ...]",
+    from gen2sm.training.train import recipes
+
+    train = _add_parser(
+        sub, "train",
+        usage="gen2sm train RECIPE|CONFIG [KEY=VALUE ...]",
         help="train gen2sm's small novel-view model (resumable)",
         description="Train the small Zero123-style model with a curriculum on rendered procedural objects "
-        "(see gen2sm.training.train). Running the same command again resumes from the last checkpoint.",
+        "(see gen2sm.training.train). Running the same command again resumes from the last checkpoint. "
+        "KEY=VALUE arguments override the recipe's settings (OmegaConf dot notation).",
     )
-    train.add_argument("config", metavar="CONFIG", help="training YAML, e.g. configs/train/shipped_warp.yaml")
+    train.add_argument("config", metavar="RECIPE|CONFIG",
+                       help=f"a training recipe shipped in the package ({', '.join(recipes())}; "
+                       "gen2sm/training/recipes/) or a training YAML file")
 
 
 def _train_depth_parser(sub: Any) -> None:
     """``gen2sm train-depth OUT_DIR``."""
-    tdepth = sub.add_parser(
-        "train-depth",
+    tdepth = _add_parser(
+        sub, "train-depth",
         help="train the small depth network of a depth-reprojection pathway (minutes on a CPU)",
         description="Render prepared views of procedural objects with their depth, train gen2sm.backbones.depth.DepthNet "
         "(log-depth L1 on the object's pixels) and report its median relative error on held-out objects.",
@@ -163,13 +236,13 @@ def _train_depth_parser(sub: Any) -> None:
     tdepth.add_argument("--views", type=int, default=8, help="views per object (default 8)")
     tdepth.add_argument("--steps", type=int, default=1500, help="optimiser steps (default 1500)")
     tdepth.add_argument("--held-out", type=int, default=20, help="held-out objects procedural:100000+ for the error (default 20)")
-    tdepth.add_argument("--seed", type=int, default=0)
+    tdepth.add_argument("--seed", type=int, default=0, help="seed of the training views and of the optimiser (default 0)")
 
 
 def _diagnose_parser(sub: Any) -> None:
     """``gen2sm diagnose [MODEL]``."""
-    diag = sub.add_parser(
-        "diagnose",
+    diag = _add_parser(
+        sub, "diagnose",
         help="measure whether a model sees the camera (the pose-sensitivity gap)",
         description="Render held-out pairs of procedural objects and print the pose-sensitivity gap per timestep: "
         "the relative drop of the noise-prediction error at the true relative pose against poses rotated by 45..315 degrees.",
@@ -191,8 +264,8 @@ def _diagnose_parser(sub: Any) -> None:
 
 def _elevation_parser(sub: Any) -> None:
     """``gen2sm elevation IMAGE``."""
-    elev = sub.add_parser(
-        "elevation",
+    elev = _add_parser(
+        sub, "elevation", epilog=_OVERRIDES_EPILOG,
         usage="gen2sm elevation [options] IMAGE [KEY=VALUE ...]",
         help="estimate the camera elevation of one image (One-2-3-45 by default)",
         description="Estimate the elevation of the camera of one image of an object with the configured elevation "
@@ -208,8 +281,8 @@ def _elevation_parser(sub: Any) -> None:
 
 def _demo_parser(sub: Any) -> None:
     """``gen2sm demo``."""
-    demo = sub.add_parser(
-        "demo",
+    demo = _add_parser(
+        sub, "demo",
         help="run the whole pipeline with the shipped model on the shipped example pair",
         description="Estimate the pose of the shipped example query against the shipped reference with the shipped "
         "small model on the CPU, print the estimate and its error, and write a figure.",
@@ -222,8 +295,8 @@ def _demo_parser(sub: Any) -> None:
 
 def _pairs_parser(sub: Any) -> None:
     """``gen2sm pairs DATASET``."""
-    pairs = sub.add_parser(
-        "pairs",
+    pairs = _add_parser(
+        sub, "pairs",
         help="sample evaluation pairs of a dataset as E2VG does (GSO, NAVI, or gen2sm's folder format)",
         description="Read a posed dataset (E2VG's GSO renders or NAVI v1.0, or folders with poses.json or a COLMAP "
         "text model; gen2sm.data.folder) and write its (reference, query) pairs as JSON lines: up to --max-pairs per "
@@ -237,8 +310,8 @@ def _pairs_parser(sub: Any) -> None:
 
 def _eval_parser(sub: Any) -> None:
     """``gen2sm eval DATASET --out RESULTS.jsonl``."""
-    ev = sub.add_parser(
-        "eval",
+    ev = _add_parser(
+        sub, "eval", epilog=_OVERRIDES_EPILOG,
         usage="gen2sm eval [options] DATASET --out RESULTS.jsonl [KEY=VALUE ...]",
         help="evaluate on a posed dataset (resumable; one or many devices through Lightning Fabric)",
         description="Estimate every pair of a dataset (GSO, NAVI or folder format, pairs sampled as E2VG does; or a "
@@ -273,8 +346,8 @@ def _eval_parser(sub: Any) -> None:
 
 def _report_parser(sub: Any) -> None:
     """``gen2sm report RESULTS ...``."""
-    report = sub.add_parser(
-        "report",
+    report = _add_parser(
+        sub, "report",
         help="the paper's Tables 1-2 and plots from evaluation results (JSON lines)",
         description="Read results files (JSON lines: a header, then one line per pair with its rotation error) and "
         "write Table 1 and Table 2 of the paper in markdown and CSV (one row per file; accuracies per object, then "
@@ -319,10 +392,11 @@ def _elevation(args: argparse.Namespace) -> int:
 
     if not _overrides_choose(args.overrides, "elevation"):
         args.overrides = ["elevation=one2345", *args.overrides]
+    _check_config(args)
+    view = load_view(args.image, mask=args.mask)  # the image first: a bad one is reported before any model is built
     est = _estimator(args)
     if not est.elevation.estimates:
         raise ValueError(f"elevation={est.elevation.name} estimates nothing; use elevation=one2345")
-    view = load_view(args.image, mask=args.mask)
     found = est.estimate_elevation(view)
     if args.json:
         print(json.dumps({"image": view.name, **found.to_dict()}, indent=1))
@@ -334,14 +408,19 @@ def _elevation(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     from gen2sm.eval.runner import run_eval
 
-    devices = int(args.devices) if str(args.devices).isdigit() else args.devices
+    devices = _estimate_devices(args.devices)
+    _check_accelerator(args.accelerator, devices)
+    _check_file(args.out, "--out")
+    first_rank = int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0
+    if args.protocol is not None and first_rank and not args.quiet:
+        _say_protocol(args)
     out = run_eval(
         args.dataset, args.out, args.config, args.overrides, kind=args.kind, max_pairs=args.max_pairs, seed=args.seed,
         include_self=not args.no_self, known_elevations=not args.unknown_elevations, limit=args.limit, name=args.name,
         accelerator=args.accelerator, devices=devices, num_nodes=args.num_nodes, strategy=args.strategy,
         progress=not args.quiet, protocol=args.protocol, loftr_weights=args.loftr_weights, method=args.method,
     )
-    if int(os.environ.get("LOCAL_RANK", "0")) == 0 and int(os.environ.get("NODE_RANK", "0")) == 0:
+    if first_rank:
         from gen2sm.eval.metrics import pose_metrics
         from gen2sm.eval.report import read_results
 
@@ -354,10 +433,30 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _say_protocol(args: argparse.Namespace) -> None:
+    """``eval --protocol``: say on standard error which dataset kind it detected and the elevation repeats that follow."""
+    from gen2sm.data.datasets import detect_kind
+    from gen2sm.eval.protocol import ONE2345_REPEATS, get_protocol
+
+    chosen = get_protocol(args.protocol, args.dataset, args.kind, args.loftr_weights)
+    if args.kind != "auto":
+        how = f"--kind {args.kind}"
+    else:
+        try:
+            how = f"detected: a {detect_kind(args.dataset)} layout"
+        except ValueError:
+            how = "not a dataset folder (a pairs file?)"
+    others = ", ".join(f"{k} {v}" for k, v in ONE2345_REPEATS.items())
+    print(f"gen2sm: --protocol {chosen.name}: dataset kind '{chosen.dataset_kind}' ({how}), so One-2-3-45 runs "
+          f"{ONE2345_REPEATS[chosen.dataset_kind]} repeats per elevation (by kind: {others}); pass --kind to choose",
+          file=sys.stderr)
+
+
 def _demo(args: argparse.Namespace) -> int:
     """``gen2sm demo``: :func:`gen2sm.demo.run_demo`."""
     from gen2sm.demo import run_demo
 
+    _check_folder(args.out, "--out")
     run_demo(args.out, progress=not args.quiet, unknown_elevations=args.unknown_elevations)
     return 0
 
@@ -365,6 +464,7 @@ def _demo(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from gen2sm.eval.report import write_report
 
+    _check_folder(args.out, "--out")
     rows = write_report(args.results, args.out, delta=args.delta, paper_rows=args.paper_rows)
     print((Path(args.out) / "table1.md").read_text(), end="")
     if args.paper_rows:
@@ -378,6 +478,8 @@ def _pairs(args: argparse.Namespace) -> int:
 
     if args.max_pairs < 1:
         raise ValueError("--max-pairs must be >= 1")
+    if args.out:
+        _check_file(args.out, "--out")
     found = dataset_pairs(args.dataset, args.kind, args.max_pairs, args.seed, include_self=not args.no_self)
     lines = "".join(json.dumps(pair_to_dict(p)) + "\n" for p in found)
     if args.out:
@@ -451,6 +553,7 @@ def _train_depth(args: argparse.Namespace) -> int:
 
     if args.objects < 1 or args.views < 1 or args.steps < 1 or args.held_out < 1:
         raise ValueError("--objects, --views, --steps and --held-out must be positive")
+    _check_folder(args.out, "OUT_DIR")
     torch.manual_seed(args.seed)
     train = depth_data([f"procedural:{args.first_seed + i}" for i in range(args.objects)], args.views, seed=args.seed)
     held = depth_data([f"procedural:{100000 + i}" for i in range(args.held_out)], 4, seed=123)
@@ -463,6 +566,77 @@ def _train_depth(args: argparse.Namespace) -> int:
     print(f"depth network in {args.out}: median relative depth error {100 * err:.1f}% on {args.held_out} held-out objects "
           f"(final training loss {history[-1]:.4f})")
     return 0
+
+
+def _check_folder(path: str | os.PathLike, option: str) -> None:
+    """Refuse an output folder that cannot be made: the path, or a folder above it, is an existing file.
+
+    Raises:
+        ValueError: naming the option, the path and what is in the way.
+    """
+    p = Path(path)
+    for above in (p, *p.parents):
+        if above.exists():
+            if not above.is_dir():
+                where = "is a file" if above == p else f"is under '{above}', which is a file"
+                raise ValueError(f"{option} '{path}' {where}; name a folder (it is created if missing)")
+            if not os.access(above, os.W_OK | os.X_OK):
+                raise ValueError(f"{option} '{path}': the folder '{above}' is not writable; name another folder")
+            return
+
+
+def _check_file(path: str | os.PathLike, option: str) -> None:
+    """Refuse an output file that cannot be written: an existing folder, or a path under a file.
+
+    Raises:
+        ValueError: naming the option, the path and what is in the way.
+    """
+    if Path(path).is_dir():
+        raise ValueError(f"{option} '{path}' is a folder; name a file")
+    parent = Path(path).parent
+    for above in (parent, *parent.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise ValueError(f"{option} '{path}' is under '{above}', which is a file; name a file in a folder")
+            return
+
+
+def _check_accelerator(accelerator: str, devices: int | str) -> None:
+    """Refuse ``--accelerator gpu|cuda`` where torch sees no GPU, or fewer GPUs than ``--devices`` asks for.
+
+    Checked before anything is built or launched (Lightning Fabric would fail with a traceback).
+
+    Raises:
+        ValueError: naming the option and what to do instead.
+    """
+    if str(accelerator) not in ("gpu", "cuda"):
+        return
+    import torch
+
+    found = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if found == 0:
+        raise ValueError(f"--accelerator {accelerator}: torch sees no CUDA GPU on this machine "
+                         "(torch.cuda.is_available() is False); use --accelerator cpu")
+    if isinstance(devices, int) and devices > found:
+        raise ValueError(f"--devices {devices} --accelerator {accelerator}: only {found} GPU(s) are visible; "
+                         f"use --devices {found} or fewer")
+
+
+def _check_config(args: argparse.Namespace) -> None:
+    """Compose ``--config`` and the overrides without building anything, so that a bad setting is
+    reported before any image is read or model built (:func:`gen2sm.config.compose` raises it).
+
+    ``estimate`` and ``prepare`` add ``elevation=one2345`` later when the reference turns out to have no
+    elevation (:func:`_assume`), so ``elevation.*`` settings without ``elevation=`` are also tried with it.
+    """
+    from gen2sm.config import compose
+
+    try:
+        compose(args.config, args.overrides)
+    except ValueError:
+        if _overrides_choose(args.overrides, "elevation"):
+            raise
+        compose(args.config, ["elevation=one2345", *args.overrides])
 
 
 def _estimator(args: argparse.Namespace):
@@ -559,6 +733,7 @@ def _run(argv: Sequence[str] | None) -> int:
         from gen2sm.backbones.base import resolve_dtype
         from gen2sm.backbones.convert import convert_checkpoint
 
+        _check_folder(args.out_dir, "OUT_DIR")
         out = convert_checkpoint(
             args.ckpt, args.out_dir, ema=args.ema, original_config=args.original_config,
             image_encoder=args.image_encoder, layout=args.layout, dtype=resolve_dtype(args.dtype),
@@ -581,25 +756,42 @@ def _run(argv: Sequence[str] | None) -> int:
         return _eval(args)
     if args.command == "estimate":
         return _estimate(args)
-    est = _estimator(args)
     if args.command == "prepare":
-        state = _reference(est, args)
-        folder = state.save(args.out_dir)
-        exported = state.export_views(args.export_views) if args.export_views else None
-        if args.json:
-            out = {"reference": state.reference.name, "out_dir": str(folder), "elevation": state.elevation,
-                   "elevations": state.info.get("elevation"), "generator": state.generator,
-                   "licenses": est.licenses(), "views": state.viewpoints()}
-            if exported is not None:
-                out["exported_views"] = str(exported)
-            print(json.dumps(out, indent=1))
-            return 0
-        n = state.n_views
-        print(f"prepared {Path(args.ref).name} (elevation {state.elevation:g}°, {n} intermediate views) in {folder}")
-        if exported is not None:
-            print(f"wrote the intermediate views for generator=files to {exported}")
-        return 0
+        return _prepare(args)
     raise AssertionError(f"unhandled command {args.command!r}")  # pragma: no cover (argparse knows every command)
+
+
+def _prepare(args: argparse.Namespace) -> int:
+    """``gen2sm prepare``: the outputs and the config checked, the image read, then the model built and the reference prepared."""
+    from gen2sm.images import load_view
+
+    for option, folder in (("OUT_DIR", args.out_dir), ("--export-views", args.export_views), ("--save-masks", args.save_masks)):
+        if folder is not None:
+            _check_folder(folder, option)
+    if Path(args.ref).is_dir():
+        raise ValueError(f"REF '{args.ref}' is a folder; 'prepare' takes a reference image (a prepared folder is "
+                         "already prepared: pass it to 'gen2sm estimate')")
+    _check_config(args)
+    # the image first: a refused image or mask is reported before any model is built
+    ref_view = load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+    _assume(args, ref_view, None)  # no elevation: estimated, as 'estimate' does
+    est = _estimator(args)
+    state = _reference(est, args, ref_view)
+    folder = state.save(args.out_dir)
+    exported = state.export_views(args.export_views) if args.export_views else None
+    if args.json:
+        out = {"reference": state.reference.name, "out_dir": str(folder), "elevation": state.elevation,
+               "elevations": state.info.get("elevation"), "generator": state.generator,
+               "licenses": est.licenses(), "views": state.viewpoints()}
+        if exported is not None:
+            out["exported_views"] = str(exported)
+        print(json.dumps(out, indent=1))
+        return 0
+    n = state.n_views
+    print(f"prepared {Path(args.ref).name} (elevation {state.elevation:g}°, {n} intermediate views) in {folder}")
+    if exported is not None:
+        print(f"wrote the intermediate views for generator=files to {exported}")
+    return 0
 
 
 def _estimate_devices(value: str) -> int | str:
@@ -621,15 +813,20 @@ def _estimate(args: argparse.Namespace) -> int:
     from gen2sm.images import load_view
 
     devices = _estimate_devices(args.devices)
+    if devices != 1:
+        _check_accelerator(args.accelerator, devices)
+    if args.save_masks is not None:
+        _check_folder(args.save_masks, "--save-masks")
+    _check_config(args)
     # the images first: a refused mask (or a bad file) is reported before any model is loaded
     ref_view = _reference_view(args)
     query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
     _assume(args, ref_view, query)
     fabric = None
     if devices != 1:
-        from gen2sm.eval.runner import _launch
+        from gen2sm.eval.runner import launch_fabric
 
-        fabric = _launch(args.accelerator, devices, 1, "ddp")  # every rank runs this command from the start
+        fabric = launch_fabric(args.accelerator, devices, 1, "ddp")  # every rank runs this command from the start
     est = _estimator(args)
     if fabric is not None:
         est.shard(fabric)
@@ -658,14 +855,27 @@ def _estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (an ``OSError`` with its file name, as the system gives it)."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+def _one_line_warning(message: Any, category: type, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+    """``warnings.showwarning`` of the command: ``gen2sm: warning: MESSAGE`` on one line of standard error (no source line)."""
+    print(f"gen2sm: warning: {' '.join(str(message).split())}", file=sys.stderr if file is None else file)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gen2sm`` command; returns the exit status."""
     # gen2sm never downloads weights: fail at once on a hub id (set HF_HUB_OFFLINE=0 to allow the hub).
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     try:
-        return _run(argv)
-    except ValueError as exc:
-        print(f"gen2sm: error: {exc}", file=sys.stderr)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            return _run(argv)
+    except (ValueError, OSError) as exc:  # bad input; a file the system refused (permissions, a full disk)
+        print(f"gen2sm: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gen2sm: interrupted", file=sys.stderr)

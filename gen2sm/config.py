@@ -45,12 +45,13 @@ Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only 
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 __all__ = ["CONFIG_DIR", "available", "compose", "gradient_stages", "instantiate_node", "model_timestep_range"]
 
@@ -215,9 +216,56 @@ def compose(
         cfg, choices = _hydra_compose(config_dir, config_name, overrides)
     except (HydraException, OmegaConfBaseException) as exc:
         raise ValueError(_explain(exc)) from exc
+    _check_value_types(config_dir, config_name, overrides, choices)
     _check_score_search(cfg, choices)
     _check_generator(cfg, choices)
     return cfg
+
+
+@functools.lru_cache(maxsize=64)
+def _defaults(config_dir: Path, config_name: str, overrides: tuple[str, ...]) -> DictConfig:
+    """The config composed with only the group choices of a user's overrides (cached; read only)."""
+    return _hydra_compose(config_dir, config_name, list(overrides))[0]
+
+
+#: what a config value of each default's type must look like, for the error of :func:`_check_value_types`
+_KINDS = ((bool, "true or false"), (int, "an integer"), (float, "a number"), (list, "a list, e.g. [1, 2]"),
+          (dict, "a mapping, e.g. {a: 1}"))
+
+
+def _check_value_types(config_dir: Path, config_name: str, overrides: list[str], choices: dict[str, Any]) -> None:
+    """Refuse an override that gives text where its key's default is a boolean, number, list or mapping.
+
+    Hydra reads ``seed=3`` as an integer and ``seed=abc`` as text; the text would reach a
+    constructor's ``int()`` and fail there without naming the key (or, for a boolean, be taken as
+    true). Only overrides whose value is text are checked, against the config composed with the same
+    group choices and no value overrides (:func:`_defaults`); an interpolation (``${...}``) or a key
+    whose default is null or text passes.
+
+    Raises:
+        ValueError: naming the key, what it must be, its default and the value given.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(overrides)
+
+    def is_choice(o: Any) -> bool:
+        key = o.key_or_group
+        return key in choices or "/" in key or "@" in key or key.startswith("hydra") or key == "preset"
+
+    texts = [(o.key_or_group, o.value()) for o in parsed
+             if not is_choice(o) and not o.is_add() and not o.is_delete() and not o.is_force_add()
+             and isinstance(o.value(), str) and "${" not in o.value()]
+    if not texts:
+        return
+    base = _defaults(config_dir, config_name, tuple(o.input_line for o in parsed if is_choice(o) or o.is_delete()))
+    for key, value in texts:
+        default = OmegaConf.select(base, key, default=None, throw_on_resolution_failure=False)
+        if isinstance(default, (DictConfig, ListConfig)):
+            default = OmegaConf.to_container(default, resolve=False)
+        for kind, text in _KINDS:
+            if isinstance(default, kind):
+                raise ValueError(f"config key {key!r} must be {text} (default {default!r}), got {value!r}")
 
 
 def _explain(exc: Exception) -> str:

@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["run_demo", "trivial_baselines", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
+__all__ = ["run_demo", "trivial_baselines", "figure_summary", "DEMO_THRESHOLD", "ROW_TITLES", "DEMO_PAIR", "HELD_OUT_DEMO_PAIR", "held_out_demo_pair", "demo_assets", "render_demo_assets"]
 
 #: the demo pair, **pre-registered**: the rule of :func:`held_out_demo_pair` (seed 0) picks it without
 #: looking at any model's result: a held-out object (``procedural:300000+``, never rendered by
@@ -167,15 +167,44 @@ def run_demo(out: str | os.PathLike = "gen2sm_demo", progress: bool = True, over
           f"elevation: median {rnd['median']:.1f}°, within 30° {100 * rnd['acc30']:.0f}% of the time")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    figure = _figure(est, state, query, pose, true_az, out / "demo.png")
+    figure = _figure(est, state, query, pose, true_az, out / "demo.png", error, baselines)
     result["figure"] = str(figure.name)
     (out / "result.json").write_text(json.dumps(result, indent=1))
     print(f"figure: {figure}  (total {time.perf_counter() - start:.0f} s)")
     return result
 
 
-def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: Path) -> Path:
-    """Reference, query, intermediate views from both sides, and the score over azimuth."""
+#: the rotation error under which the demo counts an estimate as found (the paper's coarser accuracy threshold)
+DEMO_THRESHOLD = 30.0
+
+
+def figure_summary(error: float, baselines: dict[str, Any], threshold: float = DEMO_THRESHOLD) -> list[str]:
+    """The demo figure's two lines of text: the estimate's rotation error and whether it is within
+    ``threshold`` degrees, then the model-free baselines on the same pair (:func:`trivial_baselines`).
+
+    Example: ``figure_summary(37.9, {"no_change": 86.4, "random_azimuth": {"median": 90.0, "acc30": 0.17}})[0]``
+    is ``"rotation error 37.9°: missed the 30° mark"``.
+    """
+    verdict = f"within {threshold:g}°" if error < threshold else f"missed the {threshold:g}° mark"
+    rnd = baselines["random_azimuth"]
+    return [
+        f"rotation error {error:.1f}°: {verdict}",
+        f"baselines on this pair: 'no change' (the reference's own viewpoint) {baselines['no_change']:.1f}°; "
+        f"a random azimuth: median {rnd['median']:.1f}°, within {threshold:g}° {100 * rnd['acc30']:.0f}% of the time",
+    ]
+
+
+#: the titles of the figure's two rows of intermediate views
+ROW_TITLES = (
+    "intermediate views generated from the reference (elevation/azimuth): the views the query is scored against",
+    "the same viewpoints generated from the query placed at the estimated pose: like the row above when the estimate is right",
+)
+
+
+def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: Path, error: float,
+            baselines: dict[str, Any]) -> Path:
+    """Reference, query, the score over azimuth, the error against the baselines, and the intermediate
+    views from both sides (:data:`ROW_TITLES`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -201,8 +230,8 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
     cols = min(n, 8)
     rows_per_side = int(np.ceil(n / cols))
     thumb = 1.45  # inches per thumbnail at 100 dpi: 125 px (the model's images are 32 px, shown without smoothing)
-    fig = plt.figure(figsize=(max(11.0, 0.6 + thumb * cols), 3.0 + 2 * (0.35 + thumb) * rows_per_side), dpi=100)
-    top, *sides = fig.subfigures(3, 1, height_ratios=[3.0, (0.35 + thumb) * rows_per_side, (0.35 + thumb) * rows_per_side])
+    fig = plt.figure(figsize=(max(11.0, 0.6 + thumb * cols), 3.7 + 2 * (0.35 + thumb) * rows_per_side), dpi=100)
+    top, *sides = fig.subfigures(3, 1, height_ratios=[3.7, (0.35 + thumb) * rows_per_side, (0.35 + thumb) * rows_per_side])
     ax_ref, ax_query, ax_curve = top.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 2.6], "wspace": 0.4})
     for ax, img, title in ((ax_ref, state.reference.image, "reference"), (ax_query, query.image, "query")):
         ax.imshow(img.permute(1, 2, 0).numpy())
@@ -217,8 +246,8 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
     ax_curve.set_ylabel("loss (lower is better)")
     ax_curve.set_xlim(-8, 368)
     ax_curve.legend(fontsize=8, loc="upper center")
-    for sub, (title, imgs) in zip(sides, (("generated from the reference", views), ("generated from the query at the estimate", from_query))):
-        sub.suptitle(f"intermediate views (elevation/azimuth), {title}", fontsize=9, x=0.01, ha="left")
+    for k, (sub, title, imgs) in enumerate(zip(sides, ROW_TITLES, (views, from_query))):
+        sub.suptitle(f"row {k + 1}: {title}", fontsize=9, x=0.01, ha="left")
         axes = np.atleast_2d(sub.subplots(rows_per_side, cols, squeeze=False))
         for i, a in enumerate(axes.flat):
             a.set_xticks([])
@@ -228,7 +257,10 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
                 continue
             a.imshow(imgs[i].clamp(0, 1).permute(1, 2, 0).numpy(), interpolation="nearest")
             a.set_title(f"{float(v_el[i]):.0f}°/{float(v_az[i]):.0f}°", fontsize=7, pad=2)
-    fig.suptitle("gen2sm demo: the pair, the score over azimuth, and the intermediate views from both sides", fontsize=10)
+    headline, baseline_line = figure_summary(error, baselines)
+    top.subplots_adjust(top=0.78)
+    top.suptitle(f"gen2sm demo: {headline}\n{baseline_line}", fontsize=10, y=0.985,
+                 color="darkgreen" if error < DEMO_THRESHOLD else "darkred")
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

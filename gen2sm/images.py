@@ -26,6 +26,7 @@ import dataclasses
 import json
 import math
 import os
+import threading
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,97 @@ from gen2sm._checks import check_elevation, check_finite
 __all__ = [
     "View", "LookAt", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image",
     "generation_thumbnail", "META_KEY", "decode_meta", "read_render_meta", "MODEL_INPUTS", "exif_intrinsics",
+    "MIN_IMAGE_SIZE", "MAX_IMAGE_PIXELS_ENV", "max_image_pixels",
 ]
+
+#: the smallest image side, in pixels, :func:`read_image` accepts (smaller ones hold no pose, and
+#: GrabCut cannot seed a background from their border)
+MIN_IMAGE_SIZE = 8
+
+#: the environment variable that sets :func:`max_image_pixels` (a guard against decompression bombs)
+MAX_IMAGE_PIXELS_ENV = "GEN2SM_MAX_IMAGE_PIXELS"
+_DEFAULT_MAX_IMAGE_PIXELS = 89_478_485  # Pillow's own default (Image.MAX_IMAGE_PIXELS)
+_PIL_LIMIT_LOCK = threading.Lock()  # Pillow's limit is lifted for one header read at a time
+
+
+def max_image_pixels() -> int:
+    """The largest image (width × height, pixels) an image file may have: :data:`MAX_IMAGE_PIXELS_ENV`
+    when set (a positive integer), else 89,478,485 (Pillow's default limit).
+
+    Raises:
+        ValueError: the environment variable is set but is not a positive integer.
+    """
+    text = os.environ.get(MAX_IMAGE_PIXELS_ENV, "").strip()
+    if not text:
+        return _DEFAULT_MAX_IMAGE_PIXELS
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"{MAX_IMAGE_PIXELS_ENV} must be a positive integer (pixels), got {text!r}")
+    return int(text)
+
+
+def _open_image(path: Path, what: str = "image") -> Image.Image:
+    """``Image.open(path)`` with its size checked against :func:`max_image_pixels` before any pixel is decoded.
+
+    Pillow's own decompression-bomb check is replaced by this one (so the limit and the setting
+    that raises it are named, and a raised limit is honoured); the caller closes the image.
+
+    Raises:
+        ValueError: the file cannot be read as an image, or it has more pixels than the limit.
+    """
+    import warnings
+
+    limit = max_image_pixels()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            try:
+                img = Image.open(path)
+            except Image.DecompressionBombError:  # over twice Pillow's limit: read the header without its check
+                with _PIL_LIMIT_LOCK:
+                    saved, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+                    try:
+                        img = Image.open(path)
+                    finally:
+                        Image.MAX_IMAGE_PIXELS = saved
+    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+        raise ValueError(f"cannot read {what} '{path}' ({exc}); pass a PNG, JPEG or similar file") from exc
+    if img.width * img.height > limit:
+        img.close()
+        raise ValueError(
+            f"{what} '{path}' is {img.width}x{img.height} = {img.width * img.height:,} pixels, more than the limit of "
+            f"{limit:,} (a guard against decompression bombs); shrink it, or raise the limit with the environment "
+            f"variable {MAX_IMAGE_PIXELS_ENV}=PIXELS"
+        )
+    return img
+
+
+def _pil_to_array(img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(rgb uint8 (H, W, 3), alpha uint8 (H, W) or None)`` of a PIL image; 16- and 32-bit single-channel
+    images (modes ``I;16*``, ``I``, ``F``) are scaled to 8 bits from their full range (65535 for
+    16-bit data), not clipped."""
+    if img.mode in ("RGBA", "LA", "PA") or (img.mode == "P" and "transparency" in img.info):
+        rgba = np.asarray(img.convert("RGBA"))
+        return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3])
+    if img.mode.startswith("I;16") or img.mode == "I":
+        a = np.asarray(img).astype(np.float64)
+        scale = 255.0 / 65535.0 if img.mode.startswith("I;16") or a.max(initial=0) > 255 else 1.0
+        grey = np.clip(np.rint(a * scale), 0, 255).astype(np.uint8)
+        return np.ascontiguousarray(np.repeat(grey[..., None], 3, axis=-1)), None
+    if img.mode == "F":
+        a = np.asarray(img).astype(np.float64)
+        check_finite(a, "image")
+        grey = np.clip(np.rint(a * (255.0 if a.max(initial=0) <= 1.0 else 1.0)), 0, 255).astype(np.uint8)
+        return np.ascontiguousarray(np.repeat(grey[..., None], 3, axis=-1)), None
+    return np.ascontiguousarray(np.asarray(img.convert("RGB"))), None
+
+
+def _check_image_size(width: int, height: int, name: str) -> None:
+    """Refuse an image smaller than :data:`MIN_IMAGE_SIZE` on a side."""
+    if min(width, height) < MIN_IMAGE_SIZE:
+        raise ValueError(
+            f"image{' ' + name if name else ''} is {width}x{height} pixels: too small (at least {MIN_IMAGE_SIZE}x{MIN_IMAGE_SIZE} are needed); "
+            "pass a larger image of the object"
+        )
 
 #: the two framings of a prepared view fed to a model: ``"generation"`` (:attr:`View.generation_image`,
 #: the official 220-px generation input) or ``"score"`` (:attr:`View.image`, the score input); :meth:`View.model_input`
@@ -79,12 +170,12 @@ def read_render_meta(path: str | os.PathLike) -> dict | None:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"image file '{path}' does not exist or is not a file")
-    try:
-        with Image.open(path) as image:
+    with _open_image(path) as image:
+        try:
             image.load()
-            text = dict(getattr(image, "text", {}) or {})
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-        raise ValueError(f"cannot read '{path}' as an image ({exc})") from exc
+        except (OSError, SyntaxError, ValueError) as exc:
+            raise ValueError(f"cannot read '{path}' as an image ({exc})") from exc
+        text = dict(getattr(image, "text", {}) or {})
     return decode_meta(text, str(path))
 
 #: Official generation input: longest side 220 px on a 256 px canvas (``thumbnail([220, 220])``).
@@ -215,6 +306,12 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
     :func:`gen2sm.data.synthetic.save_render` also yields its metadata. A file's EXIF orientation
     is applied (the image as a viewer shows it, as E2VG reads NAVI's photos), and a photo's EXIF
     35 mm-equivalent focal length, where present, gives ``meta["K"]`` (:func:`exif_intrinsics`).
+    16-bit images (arrays, and PNGs of any mode, single-channel ``I;16`` included) are scaled to 8 bits.
+
+    Raises:
+        ValueError: a missing or unreadable file, a file of more than :func:`max_image_pixels`
+            pixels (checked before decoding), an image smaller than :data:`MIN_IMAGE_SIZE` on a
+            side, an unsupported array shape or dtype, NaN/inf, or float values outside [0, 1].
     """
     meta: dict = {}
     name = "image"
@@ -223,14 +320,14 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
         name = path.name
         if not path.is_file():
             raise ValueError(f"image file '{path}' does not exist or is not a file")
-        try:
-            with Image.open(path) as img:
+        with _open_image(path) as img:
+            try:
                 img.load()
                 text = getattr(img, "text", {}) or {}
                 # as a viewer shows it: a photo's EXIF orientation applied (NAVI's JPEGs carry one; E2VG transposes them too)
                 pil = ImageOps.exif_transpose(img)
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
+            except (OSError, SyntaxError, ValueError) as exc:
+                raise ValueError(f"cannot read '{path}' as an image ({exc}); pass a PNG, JPEG or similar file") from exc
         meta = decode_meta(text, str(path)) or {}
         if "K" not in meta:
             K_exif = exif_intrinsics(img, pil.width, pil.height)
@@ -238,11 +335,8 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
                 meta = {**meta, "K": K_exif.tolist(), "K_from": "exif"}
         source = pil
     if isinstance(source, Image.Image):
-        img = source
-        if img.mode in ("RGBA", "LA") or (img.mode == "P" and "transparency" in img.info):
-            rgba = np.asarray(img.convert("RGBA"))
-            return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3]), meta, name
-        return np.ascontiguousarray(np.asarray(img.convert("RGB"))), None, meta, name
+        _check_image_size(source.width, source.height, f"'{name}'" if name != "image" else "")
+        return (*_pil_to_array(source), meta, name)
     if isinstance(source, torch.Tensor):
         t = source.detach().cpu()
         if t.ndim == 3 and t.shape[0] in (1, 3, 4):
@@ -256,8 +350,7 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
             arr = np.repeat(arr[..., None], 3, axis=-1)
         if arr.ndim != 3 or arr.shape[-1] not in (3, 4):
             raise ValueError(f"image array must have shape (H, W), (H, W, 3) or (H, W, 4), got {arr.shape}")
-        if arr.shape[0] < 2 or arr.shape[1] < 2:
-            raise ValueError(f"image is too small: {arr.shape[1]}x{arr.shape[0]} pixels")
+        _check_image_size(arr.shape[1], arr.shape[0], "")
         if arr.dtype == np.uint8:
             u8 = arr
         elif arr.dtype == np.uint16:  # 16-bit images: scale to 8 bits
@@ -295,11 +388,13 @@ def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
         path = Path(mask)
         if not path.is_file():
             raise ValueError(f"mask file '{path}' does not exist or is not a file")
-        try:
-            with Image.open(path) as img:
-                arr = np.asarray(ImageOps.exif_transpose(img).convert("L"))
-        except (UnidentifiedImageError, OSError, SyntaxError) as exc:
-            raise ValueError(f"cannot read mask '{path}' as an image ({exc})") from exc
+        with _open_image(path, "mask") as img:
+            try:
+                img.load()
+                img = ImageOps.exif_transpose(img)
+                arr = _pil_to_array(img)[0][..., 0] if img.mode.startswith("I") or img.mode == "F" else np.asarray(img.convert("L"))
+            except (OSError, SyntaxError, ValueError) as exc:
+                raise ValueError(f"cannot read mask '{path}' as an image ({exc})") from exc
     elif isinstance(mask, Image.Image):
         arr = np.asarray(mask.convert("L"))
     elif isinstance(mask, torch.Tensor):

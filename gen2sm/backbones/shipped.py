@@ -14,7 +14,7 @@ What it is (the model card of the shipped weights is ``gen2sm/assets/shipped/REA
   own small depth network (``depth/``), plus visibility and source coordinates — concatenated to the
   input (``[x_t (3), condition (3), rays (6), splat (6)]`` = 18 channels), and FiLM of every ResNet
   block from Zero123's 4-d camera vector (``class_embed_type="projection"``). The default of
-  :func:`build_shipped_unet` and of the from-scratch recipe ``configs/train/shipped_warp.yaml`` is the
+  :func:`build_shipped_unet` and of the from-scratch recipe ``shipped_warp`` (``gen2sm/training/recipes/shipped_warp.yaml``) is the
   input with the proxy-sphere warp instead of the splat (``SHIPPED_PROVENANCE``, 16 channels),
   which needs no depth network;
 * **schedule**: Stable Diffusion's scaled-linear betas rescaled to zero terminal SNR
@@ -181,6 +181,6 @@ def load_shipped(
         raise ValueError(
             f"no model of the shipped architecture in '{folder}'"
             + (" (the shipped weights are missing from this installation; reinstall gen2sm)" if path is None else "")
-            + "; train one with `gen2sm train configs/train/shipped_warp.yaml`"
+            + "; train one with `gen2sm train shipped_warp`"
         )
     return PixelBackbone.from_pretrained(folder, dtype=dtype, device=device, **kwargs)

@@ -65,7 +65,7 @@ import numpy as np
 from gen2sm.data.pose_pairs import PosePair
 from gen2sm.eval.results import read_result_lines
 
-__all__ = ["REFUSED_ERROR", "RESULTS_VERSION", "pair_key", "read_pairs", "results_header", "run_eval"]
+__all__ = ["REFUSED_ERROR", "RESULTS_VERSION", "launch_fabric", "pair_key", "read_pairs", "results_header", "run_eval"]
 
 RESULTS_VERSION = 1
 
@@ -265,7 +265,7 @@ def run_eval(
                 known_elevations=known_elevations, limit=limit, name=name, protocol=protocol, loftr_weights=loftr_weights,
                 method=method)
     known_elevations = run.known_elevations
-    fabric = _launch(accelerator, devices, num_nodes, strategy)
+    fabric = launch_fabric(accelerator, devices, num_nodes, strategy)
     rank, world = fabric.global_rank, fabric.world_size
     todo = _todo(run, rank, world)
     run.parts.mkdir(parents=True, exist_ok=True)
@@ -354,8 +354,18 @@ def _shards(parts: Path) -> list[Path]:
     return sorted(parts.glob("rank*.jsonl")) if parts.is_dir() else []
 
 
-def _launch(accelerator: str, devices: int | str, num_nodes: int, strategy: str) -> Any:
-    """A launched Lightning Fabric, its CPU threads shared among the local processes or its GPU chosen."""
+def launch_fabric(accelerator: str, devices: int | str, num_nodes: int, strategy: str) -> Any:
+    """A launched Lightning Fabric, its CPU threads shared among the local processes or its GPU chosen.
+
+    Args:
+        accelerator: Lightning's accelerator name (``cpu``, ``gpu``, ``auto``).
+        devices: processes (CPU) or devices per node, or ``"auto"``.
+        num_nodes: nodes.
+        strategy: Lightning's strategy (``auto``, ``ddp``, ...).
+
+    Returns:
+        The launched ``lightning.fabric.Fabric`` (every rank runs the caller's code from the start).
+    """
     import torch
     from lightning.fabric import Fabric
 

@@ -1,7 +1,11 @@
 r"""``gen2sm train CONFIG [KEY=VALUE ...]``: train gen2sm's small model with a curriculum, on Lightning.
 
-The configuration (``configs/train/shipped_warp.yaml``; ``KEY=VALUE`` overrides in OmegaConf dot
-notation) names the data, model, optimiser, curriculum and trainer settings. The run:
+The configuration — a recipe shipped in the package (:data:`RECIPE_DIR`: ``shipped``, the shipped
+model's; ``shipped_warp``, the from-scratch one; :func:`recipes` lists them) or a YAML file of the
+user's, plus ``KEY=VALUE`` overrides in OmegaConf dot notation — names the data, model, optimiser,
+curriculum and trainer settings. A recipe names files of the installed package with
+``${gen2sm.package:RELATIVE/PATH}`` (e.g. the shipped model as a warm start); its other paths
+(``run_dir``, ``data.cache``, ``output``) are relative to the working directory. The run:
 
 1. renders (or reads from ``data.cache``) four view banks: the **core** objects (few objects, many
    views), unseen views of the core objects (**core_heldout**), the **wide** set (many objects, few
@@ -31,17 +35,66 @@ from typing import Any
 
 import torch
 
-__all__ = ["main", "load_config", "build_banks"]
+__all__ = ["RECIPE_DIR", "main", "load_config", "build_banks", "recipes", "package_path"]
+
+#: the training recipes shipped in the package (``gen2sm train NAME`` for ``RECIPE_DIR/NAME.yaml``)
+RECIPE_DIR = Path(__file__).resolve().parent / "recipes"
 
 
-def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> Any:
-    """The training configuration: a YAML file plus OmegaConf dot-list overrides."""
+def package_path(relative: str) -> str:
+    """The absolute path of ``relative`` inside the installed ``gen2sm`` package (``${gen2sm.package:...}``).
+
+    Example: ``package_path("assets/shipped")`` is the shipped model's folder.
+
+    Raises:
+        ValueError: an absolute path, or one that leaves the package (``..``).
+    """
+    root = Path(__file__).resolve().parent.parent
+    rel = Path(str(relative))
+    target = (root / rel).resolve()
+    if rel.is_absolute() or root not in (target, *target.parents):
+        raise ValueError(f"${{gen2sm.package:{relative}}} must name a path inside the gen2sm package")
+    return str(target)
+
+
+def _register_resolver() -> None:
     from omegaconf import OmegaConf
 
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"training config {p} does not exist (e.g. configs/train/shipped_warp.yaml)")
-    cfg = OmegaConf.load(p)
+    if not OmegaConf.has_resolver("gen2sm.package"):
+        OmegaConf.register_new_resolver("gen2sm.package", package_path)
+
+
+def recipes() -> list[str]:
+    """Names of the training recipes shipped in the package (``gen2sm train NAME``)."""
+    return sorted(p.stem for p in RECIPE_DIR.glob("*.yaml"))
+
+
+def _recipe_file(config: str | os.PathLike) -> Path:
+    """The YAML file of ``config``: a recipe name (:func:`recipes`) or a path."""
+    p = Path(config)
+    if p.is_file():
+        return p
+    if str(config) in recipes():
+        return RECIPE_DIR / f"{config}.yaml"
+    raise ValueError(f"training config {str(config)!r} is neither a recipe ({', '.join(recipes())}) nor an existing "
+                     "YAML file; e.g. gen2sm train shipped_warp")
+
+
+def load_config(config: str | os.PathLike, overrides: list[str] | None = None) -> Any:
+    """The training configuration: a recipe name or a YAML file, plus OmegaConf dot-list overrides, resolved.
+
+    Args:
+        config: a recipe shipped in the package (:func:`recipes`, e.g. ``"shipped_warp"``) or a YAML file.
+        overrides: ``KEY=VALUE`` strings, e.g. ``["trainer.max_steps=100"]``; a key must exist in the
+            recipe (``model.*`` keys excepted: they override the UNet's architecture).
+
+    Raises:
+        ValueError: an unknown recipe or missing file, a malformed override or an unknown key.
+    """
+    from omegaconf import OmegaConf
+
+    _register_resolver()
+    cfg = OmegaConf.load(_recipe_file(config))
     for o in overrides or []:
         if "=" not in o:
             raise ValueError(f"override {o!r} must be KEY=VALUE (e.g. trainer.max_steps=100)")
@@ -49,6 +102,7 @@ def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> 
         if not key.startswith("model.") and OmegaConf.select(cfg, key, default="__missing__") == "__missing__":
             raise ValueError(f"unknown training config key {key!r}")
     cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides or [])))
+    OmegaConf.resolve(cfg)
     return cfg
 
 
@@ -87,7 +141,8 @@ class _PairStream(torch.utils.data.IterableDataset):
 
 
 def main(config: str | os.PathLike, overrides: list[str] | None = None) -> Path:
-    """Run the training described by ``config``; returns the exported model folder."""
+    """Run the training described by ``config`` (a recipe name or a YAML file, :func:`load_config`);
+    returns the exported model folder."""
     import lightning as L
     from lightning.pytorch.callbacks import ModelCheckpoint
     from lightning.pytorch.loggers import CSVLogger

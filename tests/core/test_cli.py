@@ -33,6 +33,17 @@ def test_help(capsys):
     assert "KEY=VALUE" in capsys.readouterr().out
 
 
+def test_version_is_the_installed_distributions(capsys):
+    from importlib.metadata import version
+
+    import gen2sm
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"gen2sm {version('gen2sm')}" == f"gen2sm {gen2sm.__version__}"
+
+
 def test_estimate_json_and_prepare_then_estimate(pngs, capsys):
     rc = main(["estimate", str(pngs / "ref.png"), str(pngs / "query.png"), "--ref-elevation", "30", "--json",
                "backbone.render_size=96", *FAST])

@@ -1,6 +1,7 @@
 """Training gen2sm's small model: view banks, pairs, the Lightning run, resuming, the export."""
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -12,7 +13,7 @@ from gen2sm.data.view_bank import render_view_bank  # noqa: E402
 from gen2sm.training.data import PairSampler  # noqa: E402
 from gen2sm.training.train import load_config, main  # noqa: E402
 
-CONFIG = "configs/train/shipped_warp.yaml"
+CONFIG = "shipped_warp"
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +62,22 @@ def test_training_runs_resumes_and_exports_a_loadable_model(tmp_path):
     assert info["training"]["steps"] == 9 and 2 not in steps[len(diag):] and 8 in steps
 
 
+def test_recipes_ship_in_the_package_and_name_package_files():
+    from gen2sm.backbones.shipped import shipped_path
+    from gen2sm.training.train import RECIPE_DIR, package_path, recipes
+
+    assert recipes() == ["shipped", "shipped_warp"]
+    assert RECIPE_DIR.parent.name == "training" and RECIPE_DIR.parent.parent.name == "gen2sm"
+    cfg = load_config("shipped")
+    assert Path(cfg.init_from) == shipped_path().resolve()  # resolved against the package, not the working directory
+    assert load_config("shipped_warp").init_from is None
+    assert load_config(RECIPE_DIR / "shipped.yaml", ["seed=3"]).seed == 3  # a path works as before
+    with pytest.raises(ValueError, match="inside the gen2sm package"):
+        package_path("../../etc")
+
+
 def test_config_errors_are_clear(tmp_path):
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ValueError, match="neither a recipe"):
         load_config(tmp_path / "none.yaml")
     with pytest.raises(ValueError, match="unknown training config key"):
         load_config(CONFIG, ["optim.lrr=1"])
@@ -90,7 +105,7 @@ def test_splat_training_warm_starts_and_ships_its_depth_network(tmp_path):
 
     source = tiny_folder(tmp_path)  # rays + warp + film, the small fixture's body
     depth = DepthNet((8, 8, 8)).save(tmp_path / "depth")
-    out = main("configs/train/shipped.yaml",
+    out = main("shipped",
                [*_overrides(tmp_path, 4), f"init_from={source}", f"depth_net={depth}", "curriculum.timesteps=[400,600]"])
     info = json.loads((out / "gen2sm.json").read_text())
     assert sorted(info["pathways"]) == ["camera_film", "camera_rays", "camera_splat"] and (out / "depth" / "model.safetensors").is_file()

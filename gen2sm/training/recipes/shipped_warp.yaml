@@ -1,12 +1,12 @@
 # gen2sm's small Zero123-style model (gen2sm/backbones/shipped.py), trained with a curriculum.
-#   gen2sm train configs/train/shipped_warp.yaml [KEY=VALUE ...]
+#   gen2sm train shipped_warp [KEY=VALUE ...]
 # Re-running the same command resumes from RUN_DIR/checkpoints/last.ckpt.
 seed: 0
 threads: 2                     # torch threads (the CPU machines have 2 cores)
 run_dir: runs/shipped_warp     # checkpoints, logs, diagnostics, sample grids, the latest export
-output: gen2sm/assets/shipped   # the final export (fp16 safetensors, gen2sm.json, training.png)
+output: runs/shipped_warp/export   # the final export (fp16 safetensors, gen2sm.json, training.png); a checkout ships it by copying it to gen2sm/assets/shipped
 init_from: null                # optional model folder to warm-start from (e.g. a run without the warp pathway)
-pathways: [camera_rays, camera_warp, camera_film]   # camera_splat also needs depth_net (configs/train/shipped.yaml)
+pathways: [camera_rays, camera_warp, camera_film]   # camera_splat also needs depth_net (the recipe 'shipped')
 depth_net: null                # the DepthNet folder a camera_splat model starts from (gen2sm train-depth)
 
 data:
