@@ -310,8 +310,9 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
 
     Raises:
         ValueError: a missing or unreadable file, a file of more than :func:`max_image_pixels`
-            pixels (checked before decoding), an image smaller than :data:`MIN_IMAGE_SIZE` on a
-            side, an unsupported array shape or dtype, NaN/inf, or float values outside [0, 1].
+            pixels (checked before decoding), an empty array, an unsupported array shape or
+            dtype, NaN/inf, or float values outside [0, 1]. (:func:`load_view` also refuses an
+            image smaller than :data:`MIN_IMAGE_SIZE` on a side.)
     """
     meta: dict = {}
     name = "image"
@@ -335,7 +336,6 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
                 meta = {**meta, "K": K_exif.tolist(), "K_from": "exif"}
         source = pil
     if isinstance(source, Image.Image):
-        _check_image_size(source.width, source.height, f"'{name}'" if name != "image" else "")
         return (*_pil_to_array(source), meta, name)
     if isinstance(source, torch.Tensor):
         t = source.detach().cpu()
@@ -350,7 +350,8 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
             arr = np.repeat(arr[..., None], 3, axis=-1)
         if arr.ndim != 3 or arr.shape[-1] not in (3, 4):
             raise ValueError(f"image array must have shape (H, W), (H, W, 3) or (H, W, 4), got {arr.shape}")
-        _check_image_size(arr.shape[1], arr.shape[0], "")
+        if arr.shape[0] < 1 or arr.shape[1] < 1:
+            raise ValueError(f"image is empty: {arr.shape[1]}x{arr.shape[0]} pixels")
         if arr.dtype == np.uint8:
             u8 = arr
         elif arr.dtype == np.uint16:  # 16-bit images: scale to 8 bits
@@ -648,8 +649,9 @@ def load_view(
         The :class:`View`.
 
     Raises:
-        ValueError: unreadable or non-image file, NaN/inf values, a mask of the wrong size, an empty
-            mask (no object found), an object smaller than ``min_object_size``, a bad K, or an
+        ValueError: unreadable or non-image file, a file over :func:`max_image_pixels`, an image
+            smaller than :data:`MIN_IMAGE_SIZE` pixels on a side (refused before any masker runs),
+            NaN/inf values, a mask of the wrong size, an empty mask (no object found), an object smaller than ``min_object_size``, a bad K, or an
             elevation outside [-90, 90]; :class:`gen2sm.masks.MaskRefused` (a ``ValueError``) for an
             automatic mask that would give a meaningless pose (no object, nearly the whole image,
             the border touched on several sides, several similar objects).
@@ -657,6 +659,7 @@ def load_view(
     source, mask, K, render_meta = _unpack_render(source, mask, K)
     rgb, alpha, file_meta, default_name = read_image(source)
     label = name or default_name
+    _check_image_size(rgb.shape[1], rgb.shape[0], f"'{label}'" if label != "image" else "")  # before any masker
     meta_all = {**file_meta, **render_meta, **(dict(meta) if meta else {})}
     m, mask_method = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label)
     elevation = _check_view_settings(elevation, size, margin)

@@ -81,9 +81,11 @@ def test_an_unfinished_last_line_is_skipped_with_a_warning_as_eval_skips_it(tmp_
         header, pairs = read_results(p)
     eval_header, eval_pairs = _read_lines(p)  # what `gen2sm eval` resumes from
     assert header == eval_header and [pair_key(r) for r in pairs] == [pair_key(r) for r in eval_pairs] == [("x", 0, 0), ("x", 0, 1)]
-    with pytest.warns(UserWarning, match="unfinished last line"):
-        assert main(["report", str(p), "--out", str(tmp_path / "rep")]) == 0
-    assert "| r | 1 | 2 |" in capsys.readouterr().out
+    capsys.readouterr()
+    assert main(["report", str(p), "--out", str(tmp_path / "rep")]) == 0  # the command prints the warning on one line
+    printed = capsys.readouterr()
+    assert "| r | 1 | 2 |" in printed.out
+    assert printed.err.count("\n") == 1 and printed.err.startswith("gen2sm: warning: ") and "r.jsonl:4: skipped an" in printed.err
 
 
 def test_a_bad_line_that_is_not_an_unfinished_last_one_is_refused(tmp_path):

@@ -251,8 +251,8 @@ def test_cli_refuses_a_bad_mask_in_one_line_before_loading_a_model(tmp_path, cap
     Image.fromarray((rng.random((96, 128, 3)) * 255).astype(np.uint8)).save(tmp_path / "clutter.jpg")
     (img, _, _), _ = _composited([910030])
     Image.fromarray(img).save(tmp_path / "object.png")
-    # backbone=zero123 with a path that does not exist: it is never reached, the mask is refused first
-    rc = main(["estimate", str(tmp_path / "object.png"), str(tmp_path / "clutter.jpg"), "backbone=zero123",
+    # backbone=zero123_xl with a path that does not exist: it is never built, the mask is refused first
+    rc = main(["estimate", str(tmp_path / "object.png"), str(tmp_path / "clutter.jpg"), "backbone=zero123_xl",
                "backbone.path=/nonexistent", "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "clutter.jpg" in err and "mask" in err and err.count("\n") == 1
