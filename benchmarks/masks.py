@@ -10,7 +10,7 @@ between them would give: is a miss the choice's or the seeds'?), and the IoU of 
 centred box covering the true mask's area (what "no segmentation" gives).
 JSON with ``--out``. Example::
 
-    python benchmarks/masks.py --objects 40 --out benchmarks/results/masks.json
+    python benchmarks/masks.py --objects 40 --out benchmarks/results/masks/tuning_930000_seed0.json
 """
 
 from __future__ import annotations
