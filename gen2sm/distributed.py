@@ -32,9 +32,9 @@ rank (rather than mixing the losses of different candidates).
 and the sums of the terms branch are done by every rank locally in rank order 0, 1, ..., so every
 rank holds bit-identical losses and gradients and takes the same search decisions. The sharded
 losses are not bit-identical to one process's: they differ by the batch composition above and, in
-the terms branch, by the order of the float64 sum over the terms (measured with the tiny random
-Zero123 on the CPU: losses up to 3e-8 relative, gradients up to 2e-6 of their largest component —
-the float32 backward rounds more; ``tests/core/test_sharding.py`` asserts 1e-6 and 1e-5).
+the terms branch, by the order of the float64 sum over the terms (``tests/core/test_sharding.py``
+bounds the difference on the tiny random Zero123: losses within 1e-6 relative, gradients within
+1e-5 of their largest component — the float32 backward rounds more).
 
 **Rows.** :attr:`ShardedObjective.rows` counts the denoiser rows spent by all ranks together (each
 call's per-rank increments are gathered with its losses), so the rows of a query are those of one

@@ -774,7 +774,7 @@ def _intrinsics(K: Any, width: int, height: int) -> np.ndarray:
 
 # Gaussian prefilter (pixels of the original) of the mask before it is turned, so that the turned
 # mask is the level set of an interpolated, anti-aliased silhouette rather than nearest pixels
-# (0: nearest pixels, the rule before 2026-12-23; ``benchmarks/roll_framing.py`` compares them).
+# (0: nearest pixels; ``benchmarks/roll_framing.py`` compares them).
 ROLL_MASK_SIGMA = 0.5
 
 
@@ -786,10 +786,10 @@ def _roll_camera(mask: np.ndarray, K: np.ndarray, roll: float) -> tuple[np.ndarr
 
     The turned mask decides the framing (its bbox, :func:`look_at_homography`), so it should be the
     mask the turned camera would have seen. A nearest-pixel turn of a binary mask moves its edge by
-    up to 0.7 px and the bbox, an extreme, takes the outermost of those jags: at 128-px renders the
-    framing of a query turned back by its true roll then differed from the upright render's by 29
-    pixels summed over 128 bbox sides (32 rolled queries), which moved the roll search's loss minimum near the pole
-    (``benchmarks/results/roll/README.md``). Instead the mask (near the object only) is blurred by a
+    up to 0.7 px and the bbox, an extreme, takes the outermost of those jags: the framing of a query
+    turned back by its true roll then differs from the upright render's, which moves the roll search's
+    loss minimum near the pole (``benchmarks/roll_framing.py`` measures the difference).
+    Instead the mask (near the object only) is blurred by a
     Gaussian of ``ROLL_MASK_SIGMA`` = 0.5 px, warped bilinearly and kept where it is ``>= 0.5``: a
     straight edge stays where it was to a small fraction of a pixel, and one-pixel specks vanish.
     Should nothing be left (an object of a few pixels), the nearest-pixel turn is used.

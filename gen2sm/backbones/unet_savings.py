@@ -15,11 +15,10 @@ for every query position: a per-row, per-channel bias, whatever ``h``. :func:`un
 tokens) and skips ``norm2``, ``to_q``, ``to_k`` and the attention itself. Its gradient is the same
 too: the softmax of one score has zero derivative, so nothing reaches ``to_k`` or ``to_q`` in the
 full computation either. Equal to the full computation on the tiny and the real-size random UNets
-within float rounding (tests: ``tests/backbones/test_unet_savings.py``; bit-identical on the
-real-size UNet in fp32 on the CPU in an earlier measurement). It saves little arithmetic — the
-query projection of 16 blocks, about 1 % of the UNet's FLOPs at a 32² latent — and kernel launches,
-which is what a GPU at small batches pays for; **on 2 CPU cores it does not reliably pay** (0.94–1.02×
-at batch 4–8 in an earlier measurement; 1.08× in the table below, on a CPU shared with other jobs), so
+within float rounding (tests: ``tests/backbones/test_unet_savings.py``). It saves little arithmetic —
+the query projection of 16 blocks, about 1 % of the UNet's FLOPs at a 32² latent — and kernel
+launches, which is what a GPU at small batches pays for; **on a CPU it is not a reliable speed-up**
+(measured by ``benchmarks/unet_savings.py``), so
 :class:`~gen2sm.backbones.zero123.Zero123Backbone` turns it on for CUDA only by default
 (``single_token_attention="auto"``) and keeps diffusers' own call on a CPU.
 
@@ -32,30 +31,14 @@ viewpoints) can compute that prefix **once per unique input** and expand it
 (:func:`dedupe_rows`: exact equality of the UNet input bits and the timestep, or a caller's
 ``groups`` index, verified). The prefix is about 6 % of the real UNet's FLOPs at a 32² latent
 (resnet 3.8 GFLOP + transformer input and self-attention 2.4 GFLOP of ~100), so the saving is at
-most ``(1 - 1/K)`` of that: it pays when many rows share an input (grid search: K candidates per
-input) and costs a ``torch.unique`` over the rows otherwise.
+most ``(1 - 1/K)`` of that (4 rows on 1 input: 4.5 % of the UNet's FLOPs): it pays when many rows
+share an input (grid search: K candidates per input) and costs a ``torch.unique`` over the rows
+otherwise.
 
-Measured (``OMP_NUM_THREADS=2 python benchmarks/unet_savings.py --threads 2``: real-size random
-UNet, fp32, ``predict_noise`` of 4 rows, 2 CPU cores shared with other jobs (load average 9–10),
-median of 3 interleaved repeats; ``inputs``: distinct ``(x_t, t, c_concat)`` among the 4 rows;
-ratio = plain seconds / configuration seconds; differences to the plain output; 2026-12-18):
-
-.. code-block:: text
-
-    config     rows inputs  median_s plain/config max_abs_diff  rel_diff
-    plain         4      1     19.28        1.000     0.00e+00   0.0e+00
-    single        4      1     17.89        1.078     0.00e+00   0.0e+00
-    prefix/4      4      1     18.94        1.018     3.46e-06   2.4e-06
-    prefix/2      4      2     19.08        1.010     3.61e-06   2.5e-06
-    prefix/1      4      4     19.14        1.007     0.00e+00   0.0e+00
-    both/4        4      1     17.82        1.081     3.46e-06   2.4e-06
-    both/2        4      2     17.66        1.091     3.61e-06   2.5e-06
-
-On a contended CPU the ratios carry a few percent of noise (``prefix/1``, which shares nothing,
-reads 1.007); the prefix saves at most what its FLOP share predicts (4 rows on 1 input: ≤ 4.5 %),
-and single-token attention read 0.94–1.02× in the earlier, quieter measurement. Neither is a CPU
-speed-up worth a default; on a GPU, where small kernels and launches dominate, measure with
-``benchmarks/gpu_timing.py``. Single-token attention is bit-identical here (max abs diff 0).
+By default ``share_prefix`` is off and single-token attention is on for CUDA only (above).
+``benchmarks/unet_savings.py`` times every combination on a CPU against the plain diffusers call,
+side by side, with the differences to the plain output; ``benchmarks/gpu_timing.py`` times them on
+a GPU, where small kernels and launches dominate.
 
 :func:`unet_forward` is gen2sm's own forward of ``UNet2DConditionModel`` for the Zero123 layout
 (down blocks ``CrossAttnDownBlock2D``/``DownBlock2D``, mid ``UNetMidBlock2DCrossAttn``, up blocks

@@ -167,11 +167,10 @@ class Zero123Backbone(UNetBackbone):
             (``chunk_rows`` / ``grad_chunk_rows`` rows, one graph per distinct shape; a last, smaller
             chunk records one more). Compilation happens at the first call of each shape (minutes
             for the real UNet). Calls that need gradients (refinement) run eager unless the dict
-            says ``"grad": True``: with torch 2.13's inductor on a CPU the compiled UNet's gradient
-            with respect to the context is wrong by 6–11 % (its forward agrees to 1e-6; the eager
-            and aot_eager backends are exact; ``tests/backbones/test_unet_savings.py``), so
-            compiled gradients must be checked on the GPU first (``benchmarks/gpu_timing.py``
-            records that check). Default off.
+            says ``"grad": True``: inductor's gradient of the compiled UNet with respect to the
+            context is not exact on every platform (the eager and aot_eager backends are;
+            ``tests/backbones/test_unet_savings.py``), so compiled gradients must be checked on the
+            GPU first (``benchmarks/gpu_timing.py`` records that check). Default off.
 
     With the defaults on a CPU the UNet is called exactly as diffusers' ``unet(...)`` (bit-identical
     results); any saving routes through :func:`gen2sm.backbones.unet_savings.unet_forward`, equal

@@ -126,7 +126,7 @@ def write_report(results: Sequence[str | Path], out: str | Path, delta: str = "r
 
     Raises:
         ValueError: a bad file (:func:`read_results`), an unknown ``delta``, or ``delta="camera"`` on
-            results that do not record that angle (made before it was recorded: rerun ``gen2sm eval``).
+            results that do not record that angle (rerun ``gen2sm eval`` to record it).
     """
     if delta not in DELTAS:
         raise ValueError(f"delta must be one of {', '.join(DELTAS)}, got {delta!r}")

@@ -31,7 +31,7 @@ its results would mix two estimators.
 elevation reaches the estimator, One-2-3-45 estimates them at the official settings (its overrides
 come before the user's), the query is loaded with the reference's intrinsics; the header records it
 (``settings["protocol"]`` and ``protocol``), so a resume with another protocol, or none, is refused.
-Without ``--protocol`` the settings are what they always were.
+Without ``--protocol`` the settings are gen2sm's default evaluation's (:mod:`gen2sm.eval.protocol`).
 
 **Baselines** (``--method NAME``, an ``initializer`` option such as ``essential`` or ``vggt``): the
 initializer runs alone as the estimator over the same pairs and writes the same rows

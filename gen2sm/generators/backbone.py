@@ -3,8 +3,8 @@
 The reference is fed to the scoring backbone (a Zero123-family model, or the oracle) and generated
 at every viewpoint of a layout (:mod:`gen2sm.generators.layouts`): by default the ``n_views``
 Fibonacci-hemisphere viewpoints of the paper, with the official sampler settings
-(``steps=50, guidance=3.0, eta=1.0``) and one seeded generator for all views — the same draws, in
-the same order, as before the generator role existed, so results are bit-identical. Another layout
+(``steps=50, guidance=3.0, eta=1.0``) and one CPU generator seeded with ``seed`` for all views, drawn
+in the layout's order: one ``backbone.generate_at`` call over every viewpoint. Another layout
 (``layout=zero123plus_v1.2``, ``sv3d_orbit``) generates the same model's views at another model's
 viewpoints, to measure what a view set is worth apart from who draws it.
 

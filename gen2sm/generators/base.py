@@ -22,10 +22,10 @@ Conventions of :class:`GeneratorOutput` (those of :class:`gen2sm.PoseEstimate`):
   (it never needs the images' own metadata).
 
 :meth:`Generator.generate` takes the scoring backbone as well as the reference and its elevation
-(the architecture sketch has ``generate(view, elevation)``): the backbone's image size sets the
-framing, and the default generator draws with the backbone itself, so no generator needs a second
-copy of the scorer. The two-side score holds its generator (``TwoSideScore(generator=...)``, the
-config's ``score.generator: ${generator}``), because it is the one role that consumes the views.
+(``generate(backbone, view, elevation)``): the backbone's image size sets the framing, and the
+default generator draws with the backbone itself, so no generator needs a second copy of the scorer.
+The two-side score holds its generator (``TwoSideScore(generator=...)``, the config's
+``score.generator: ${generator}``), because it is the one role that consumes the views.
 
 A generator also states its :attr:`Generator.license` (the weights' licence, shown in results) and
 its :meth:`Generator.identity`, recorded in a reference state: a state made by one generator is

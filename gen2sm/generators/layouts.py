@@ -9,12 +9,14 @@ set is worth apart from who draws it.
 
 Sources:
 
-* **Zero123++** — README of SUDO-AI-3D/zero123plus and its issues: azimuths 30°, 90°, …, 330° relative
-  to the input for the six tiles, row-major; absolute elevations 30°/−20° alternating in v1.1 and
-  20°/−10° in v1.2 (the input's elevation is *not* an input: the model infers it).
-* **SV3D_p** — Stability-AI/generative-models ``scripts/sampling/simple_video_sample.py`` and issue #379
-  (author): 21 frames, the input is the **last** frame (20); default azimuths
-  ``linspace(0, 360, 22)[1:] mod 360`` (17.14°, …, 342.86°, then 0° for frame 20), relative to frame 20;
+* **Zero123++** — README of SUDO-AI-3D/zero123plus and its issues SUDO-AI-3D/zero123plus#8, #68 and
+  #73: azimuths 30°, 90°, …, 330° relative to the input for the six tiles, row-major; absolute
+  elevations 30°/−20° alternating in v1.1 and 20°/−10° in v1.2 (the input's elevation is *not* an
+  input: the model infers it).
+* **SV3D_p** — Stability-AI/generative-models ``scripts/sampling/simple_video_sample.py`` and
+  Stability-AI/generative-models#379 (author): 21 frames, the input is the **last** frame (20);
+  default azimuths ``linspace(0, 360, 22)[1:] mod 360`` (17.14°, …, 342.86°, then 0° for frame 20),
+  relative to frame 20;
   per-frame elevations absolute (the polar angle given to the model is ``90° − elevation``). gen2sm's
   default orbit keeps the reference's elevation on every frame.
 
@@ -35,7 +37,7 @@ __all__ = ["LAYOUTS", "SV3D_FRAMES", "ZERO123PLUS_VERSIONS", "fibonacci", "layou
 
 #: Zero123++ views 0–5: azimuth relative to the input (degrees), the same in both versions
 ZERO123PLUS_AZIMUTHS = (30.0, 90.0, 150.0, 210.0, 270.0, 330.0)
-#: Zero123++ views 0–5: absolute elevations (degrees) per version (README; issues #8, #68, #73)
+#: Zero123++ views 0–5: absolute elevations (degrees) per version (README; SUDO-AI-3D/zero123plus#8, #68, #73)
 ZERO123PLUS_ELEVATIONS = {
     "v1.1": (30.0, -20.0, 30.0, -20.0, 30.0, -20.0),
     "v1.2": (20.0, -10.0, 20.0, -10.0, 20.0, -10.0),

@@ -3,7 +3,8 @@
 SV3D_p (Stability AI) turns one image into a 21-frame orbit around the object at per-frame camera
 angles. gen2sm runs it with its own sampler, written from the published sources (tags below: [S1] is
 Stability-AI/generative-models (sgm) ``scripts/sampling/simple_video_sample.py``,
-``configs/sv3d_p.yaml`` and ``sgm/modules/…``; #342 and #379 are its issues; [P1] is the diffusers
+``configs/sv3d_p.yaml`` and ``sgm/modules/…``; #342 and #379 are its issues
+Stability-AI/generative-models#342 and #379; [P1] is the diffusers
 port chenguolin/sv3d-diffusers; [D1] is diffusers itself). Nothing here was run with the real
 weights: every convention names its source.
 
@@ -16,8 +17,8 @@ One call (:meth:`SV3DGenerator.generate`):
    frame (20) [S1, #379]; absolute elevations (the reference's by default).
 3. **Camera ids** per frame (:func:`camera_ids`): ``[cond_aug, polar, azimuth]`` with
    ``polar = deg2rad(90 − elevation)`` and ``azimuth = deg2rad((az − az[20]) mod 360)``, radians
-   (#379, author; pitfall 7).
-4. **Conditioning** [S1] (pitfall 10): ``crossattn`` = the CLIP image embedding of the **clean**
+   (#379, author).
+4. **Conditioning** [S1]: ``crossattn`` = the CLIP image embedding of the **clean**
    image (:func:`clip_input`), repeated per frame; ``concat`` = the VAE posterior **mode** of
    ``image + cond_aug · randn``, **unscaled**, repeated ×21, the UNet input being
    ``[noisy 4 | concat 4]``; ``cond_aug`` = 1e-5; ``image_only_indicator`` zeros.
@@ -305,7 +306,7 @@ def camera_ids(elevation: Any, azimuth: Any, cond_aug: float = 1e-5) -> torch.Te
 
     ``polar = deg2rad(90 − elevation)`` (colatitude) and ``azimuth = deg2rad((az − az[−1]) mod 360)``
     in [0, 2π), relative to the **last** frame, the input (#379, author; [S1]
-    simple_video_sample.py; pitfall 7).
+    simple_video_sample.py).
 
     Args:
         elevation: ``(F,)`` absolute elevations, degrees.
@@ -612,7 +613,7 @@ class SV3DGenerator(Generator):
 
     @torch.no_grad()
     def condition(self, x: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        """SV3D's image conditioning of ``x`` ``(1, 3, S_m, S_m)`` in ``[-1, 1]`` ([S1]; pitfall 10).
+        """SV3D's image conditioning of ``x`` ``(1, 3, S_m, S_m)`` in ``[-1, 1]`` ([S1]).
 
         Returns:
             ``{"crossattn": (1, 1, D)`` CLIP ``image_embeds`` of the **clean** image (:func:`clip_input`),

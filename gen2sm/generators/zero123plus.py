@@ -4,9 +4,9 @@ gen2sm runs Zero123++ with its **own** pipeline over diffusers' and transformers
 (the published pipeline is a ``custom_pipeline`` that cannot be imported from a local folder):
 ``UNet2DConditionModel`` with a reference-attention processor of gen2sm's (:class:`ReferenceAttnProcessor`),
 ``AutoencoderKL``, ``CLIPTextModel`` + ``CLIPTokenizer``, ``CLIPVisionModelWithProjection`` and
-``EulerAncestralDiscreteScheduler``. Tags ``[Z1]``…, ``#66`` point to the published sources: [Z1] SUDO-AI-3D/zero123plus @7d0315c (README,
-``diffusers-support/pipeline.py``, ``gradio_app.py``, issues), [Z2]/[Z3] the v1.1/v1.2 Hub folders, [Z5]
-TencentARC/InstantMesh's Zero123++ training code.
+``EulerAncestralDiscreteScheduler``. Sources: [Z1] SUDO-AI-3D/zero123plus @7d0315c (README,
+``diffusers-support/pipeline.py``, ``gradio_app.py``; ``#N`` is its issue SUDO-AI-3D/zero123plus#N),
+[Z2]/[Z3] the v1.1/v1.2 Hub folders, [Z5] TencentARC/InstantMesh's Zero123++ training code.
 
 Conventions (each pinned by a known-answer test in ``tests/generators/test_zero123plus.py``):
 
@@ -46,15 +46,15 @@ Conventions (each pinned by a known-answer test in ``tests/generators/test_zero1
   into views 0–5 (:func:`split_tiles`), grey background.
 * **viewpoints** ([Z1] README, #8, #68, #73; :func:`gen2sm.generators.layouts.zero123plus_viewpoints`):
   azimuths 30, 90, …, 330° relative to the input, absolute elevations 30/−20 (v1.1) or 20/−10 (v1.2);
-  field of view 49.13° = 2·atan(16/35) (v1.1, #68; #39/#47's "47.1°" contradicts their own formula)
-  or 30° (v1.2, README). The reference's elevation is **not** an input of the model (it infers it, #8),
-  but the views' elevations are absolute, as the two-side score needs them.
+  field of view 49.13° = 2·atan(16/35) (v1.1, #68) or 30° (v1.2, README). The reference's elevation
+  is **not** an input of the model (it infers it, #8), but the views' elevations are absolute, as the
+  two-side score needs them.
 * **framing**: each tile is matted against grey 127 and framed like a query
   (:func:`gen2sm.generators.base.frame_views` with the version's pinhole camera), its declared viewpoint
   turned by the framing's look-at rotation; ``meta`` is :func:`~gen2sm.generators.base.declared_meta`.
 
-Licence: the weights are CC-BY-NC-4.0 ([Z1] README since d16d5a3; the v1.1 Hub card says
-``openrail``, so both versions are treated as non-commercial); the code is Apache-2.0.
+Licence: the weights are CC-BY-NC-4.0 ([Z1] README; the v1.1 Hub card says ``openrail``, so both
+versions are treated as non-commercial); the code is Apache-2.0.
 
 Precision: latents, noise, the scheduler, guidance and the ramp arithmetic are float32; each component
 runs in the ``dtype`` it was built or loaded with (given explicitly to every one of them), inputs cast
@@ -138,7 +138,7 @@ _HOW_TO_GET = ("download it with `huggingface-cli download sudo-ai/zero123plus-{
 def scale_latents(z_vae: torch.Tensor, scaling_factor: float = VAE_SCALING) -> torch.Tensor:
     r"""Zero123++'s target latent from a raw VAE latent: :math:`z = (0.18215\,z_{vae} - 0.22) \cdot 0.75`.
 
-    Source: [Z1] ``pipeline.py`` (``latents * scaling_factor`` then ``scale_latents``), issues #66, #86.
+    Source: [Z1] ``pipeline.py`` (``latents * scaling_factor`` then ``scale_latents``), #66, #86.
 
     Args:
         z_vae: ``(*, 4, h, w)`` unscaled VAE latent.

@@ -32,9 +32,9 @@ class EssentialInitializer(Initializer):
     """Feature matches + essential matrix (module docstring).
 
     Args:
-        matcher: a :mod:`gen2sm.matching` name or matcher (default ``"sift+flow"``; ``"sift"`` was the
-            default before: on held-out renders under a 40° change its median error was 12.4–13.7°
-            against 5.3–6.4° for the union, ``benchmarks/photos.py``).
+        matcher: a :mod:`gen2sm.matching` name or matcher (default ``"sift+flow"``: SIFT alone finds
+            few matches on a plainly textured object; ``benchmarks/photos.py --matcher`` measures the
+            essential baseline with any of them).
         matcher_options: the matcher's keyword arguments (for a union, one mapping per part keyed by
             its name: ``{"flow": {"min_coverage": 0.3}}``).
         min_matches: fewer foreground matches are refused.
@@ -47,8 +47,7 @@ class EssentialInitializer(Initializer):
         images: which images are matched: ``"prepared"`` (default: the look-at warped model-size
             images on white, with ``image_K``, which frame the object in all their pixels) or
             ``"original"`` (the full-resolution images inside their masks, with their own
-            intrinsics, when the views keep them, :attr:`gen2sm.images.View.original`; on 256- and
-            512-px renders it was the worse of the two, ``benchmarks/photos.py``).
+            intrinsics, when the views keep them, :attr:`gen2sm.images.View.original`).
 
     Raises:
         ValueError: a bad setting.

@@ -83,7 +83,7 @@ class DenoiserObjective(Objective):
         row_loss: reduction of a residual ``(B, *latent)`` to ``(B,)``.
         n_terms: number of terms of the sum.
         grad_chunk_rows: maximum rows per call in :meth:`value_and_grad`, whose activations are
-            kept for the backward pass (about 235 MB per row for the real Zero123 in fp16).
+            kept for the backward pass (:func:`gen2sm.backbones.memory.row_memory` measures a row's).
         sample_weight: optional ``(M,)`` factor on the rows of each (noise, timestep) sample, e.g.
             the x₀-space weighting of :meth:`DenoisingScore.sample_weights` (``None``: 1).
         pack_blocks: fill every model call with rows of consecutive blocks (e.g. both directions of
@@ -307,8 +307,8 @@ class DenoisingScore(BackboneScore):
         pack_blocks: fill each model call with the rows of consecutive row blocks — the two-side
             score's two directions in one call where they fit (:class:`DenoiserObjective`); equal to
             the unpacked calls within float rounding, fewer and fuller calls (a GPU's saving at small
-            batches, e.g. a refinement's few rows; ``benchmarks/unet_savings.py --pack`` measures it:
-            1.06× and 0.99× on 2 CPU cores, where a call costs in proportion to its rows).
+            batches, e.g. a refinement's few rows; not a CPU's, where a call costs in proportion to
+            its rows; ``benchmarks/unet_savings.py --pack`` measures it).
             ``False`` (the default, and the paper preset's) keeps one block per call.
     """
 

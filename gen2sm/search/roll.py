@@ -23,8 +23,8 @@ and every objective draws the same fixed noise, so losses compare across rolls).
    roll-and-azimuth valley near the poles, are too close to trust the best one alone.
    The ``midpoints`` best starts also start a run half-way to the better of their neighbouring rolls'
    results in the same basin (roll, elevation and azimuth averaged): near the poles the true roll
-   and azimuth lie on a long valley between two coarse rolls, and a CMA-ES from one end settled in a
-   shallow dip of it (``benchmarks/results/roll/README.md``).
+   and azimuth lie on a long valley between two coarse rolls, and a CMA-ES from one end can settle in
+   a shallow dip of it (rolled queries are measured by ``benchmarks/oracle_accuracy.py --query-roll``).
    The best start's CMA-ES then runs on for ``extra_iterations`` generations (screen all, converge one);
 3. the **rest of the viewpoint search** (the refinement) on the query at the best end's roll, from
    its viewpoint (the basins were compared in step 2, each with its own roll).

@@ -3,8 +3,7 @@
 # paper's 64 intermediate views (generated once per reference), one sample per term, the fast preset's
 # search (search=grid_fast_trust: the official grid with its final elevation round, then 6 trust-region
 # tries on every other view). About 13% of the paper preset's rows per query; rows and accuracy beside
-# paper and fast in benchmarks/frontier.py. (Until 2026-12-18 it was successive halving with view pruning
-# on 64 views, search=halving_trust, the frontier's "halving_trust 64 views": one 156-degree mirror flip in 48 pairs.)
+# paper and fast in benchmarks/frontier.py.
 defaults:
   - override /search: grid_fast_trust
 n_views: 16

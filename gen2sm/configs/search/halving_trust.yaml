@@ -1,6 +1,7 @@
 # Successive halving with view pruning (gen2sm.search.halving) then the bounded trust-region refinement
-# (the light preset's until 2026-12-18; now fast with n_views=64 search=halving_trust gives it): every coarse candidate on 4 spread intermediate views, the best 8 on 8, the best 4 on
-# 16 (the added views nearest the best candidate), the official azimuth rounds in the 2 best azimuth
+# (e.g. preset=fast n_views=64 search=halving_trust, the frontier's "halving_trust 64 views"): every
+# coarse candidate on 4 spread intermediate views, the best 8 on 8, the best 4 on 16 (the added views
+# nearest the best candidate), the official azimuth rounds in the 2 best azimuth
 # basins on those 16, the official final elevation round; then 8 trust-region tries on every 4th view from the
 # best and the other basin. About 14% of the paper preset's rows (benchmarks/frontier.py).
 _target_: gen2sm.search.Chain
