@@ -2,6 +2,7 @@
 protocol table, δ both ways, the published rows, and a protocol run on fake GSO and NAVI trees."""
 
 import csv
+import importlib.util
 import json
 import pickle
 import shutil
@@ -78,8 +79,37 @@ def test_the_protocol_table_covers_every_setting_the_authors_evaluation_touches(
     assert all(len(row) == 6 and all(cell.strip() for cell in row) for row in PAPER_PROTOCOL_TABLE)
     md = protocol_table_markdown()
     assert md.count("\n") == len(PAPER_PROTOCOL_TABLE) + 2 and "| intrinsics of the query |" in md
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-    assert md in readme, "the README's protocol table is not gen2sm.eval.protocol.protocol_table_markdown(): regenerate it"
+
+
+def _docs_hook():
+    """The documentation site's MkDocs hook (``docs/_hooks/gen2sm_docs.py``), loaded from its file."""
+    path = Path(__file__).resolve().parents[2] / "docs" / "_hooks" / "gen2sm_docs.py"
+    spec = importlib.util.spec_from_file_location("gen2sm_docs_hook", path)
+    hook = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hook)
+    return hook
+
+
+def test_the_docs_protocol_table_is_generated_from_the_package():
+    """docs/evaluation.md holds only a marker; the site's hook puts protocol_table_markdown() there at
+    build time, and the settings table beside it is get_protocol's overrides: no copy kept by hand."""
+    hook = _docs_hook()
+    root = Path(__file__).resolve().parents[2]
+    md = protocol_table_markdown()
+    assert hook.render("protocol-table") == md
+    page = (root / "docs" / "evaluation.md").read_text(encoding="utf-8")
+    assert "<!-- gen2sm:protocol-table -->" in page and "<!-- gen2sm:protocol-settings -->" in page
+    built = hook.expand(page)
+    assert md in built and hook.MARKER.search(built) is None
+    for text in [(root / "README.md").read_text(encoding="utf-8"),
+                 *(p.read_text(encoding="utf-8") for p in (root / "docs").rglob("*.md"))]:
+        assert "| elevation fine window |" not in text, "a hand-kept copy of the protocol table: use the marker"
+    settings = hook.render("protocol-settings")
+    for kind in ("gso", "navi", "other"):
+        for override in get_protocol("paper", kind=kind).overrides:
+            key, _, value = override.partition("=")
+            assert f"| `{key}` |" in settings and f"`{value}`" in settings
+    assert "| `elevation.repeats` | `4` | `10` | `5` | `8` |" in settings  # one2345.yaml's default, then GSO, NAVI, other
 
 
 def test_delta_both_ways_on_hand_built_pairs():
