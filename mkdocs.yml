@@ -32,6 +32,7 @@ nav:
   - Configuration: configuration.md
   - The shipped model: shipped-model.md
   - Development: development.md
+  - History and measurements: history.md
   - API reference:
       - api/index.md
       - The estimator: api/estimator.md
