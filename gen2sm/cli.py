@@ -705,13 +705,14 @@ def _save_mask(view: Any, args: argparse.Namespace) -> None:
     folder = getattr(args, "save_masks", None)
     if folder is None or not view.original:
         return
-    import numpy as np
     from PIL import Image
+
+    from gen2sm.pixels import mask_to_uint8
 
     Path(folder).mkdir(parents=True, exist_ok=True)
     stem = Path(str(view.name)).stem or "image"
     path = Path(folder) / f"{stem}_mask.png"
-    Image.fromarray(np.asarray(view.original["mask"], dtype=np.uint8) * 255).save(path)
+    Image.fromarray(mask_to_uint8(view.original["mask"])).save(path)
     if not getattr(args, "json", False) and not getattr(args, "quiet", False):
         print(f"{view.name}: mask by {view.original.get('mask_method', 'given')} -> {path}", file=sys.stderr)
 

@@ -211,9 +211,11 @@ def _figure(est: Any, state: Any, query: Any, pose: Any, true_az: float, path: P
     import matplotlib.pyplot as plt
     import numpy as np
 
+    from gen2sm.pixels import to_float
+
     backbone, score = est.backbone, est.score
     inter = state.views
-    views = inter.images.float() / 255.0
+    views = to_float(inter.images)
     v_el, v_az = inter.elevation, inter.azimuth
     n = len(inter)
     with torch.no_grad():  # the same intermediate viewpoints, generated from the query at the estimate

@@ -38,6 +38,15 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 
 from gen2sm import geometry
 from gen2sm._checks import check_elevation, check_finite
+from gen2sm.pixels import (
+    ALPHA_THRESHOLD,
+    FLOAT_MASK_THRESHOLD,
+    UINT16_TO_UINT8,
+    WHITE_THRESHOLD,
+    is_white,
+    levels_to_uint8,
+    to_float,
+)
 
 __all__ = [
     "View", "LookAt", "load_view", "read_image", "look_at_warp", "look_at_warp_and_camera", "look_at_homography", "score_image",
@@ -115,13 +124,13 @@ def _pil_to_array(img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
         return np.ascontiguousarray(rgba[..., :3]), np.ascontiguousarray(rgba[..., 3])
     if img.mode.startswith("I;16") or img.mode == "I":
         a = np.asarray(img).astype(np.float64)
-        scale = 255.0 / 65535.0 if img.mode.startswith("I;16") or a.max(initial=0) > 255 else 1.0
-        grey = np.clip(np.rint(a * scale), 0, 255).astype(np.uint8)
+        scale = UINT16_TO_UINT8 if img.mode.startswith("I;16") or a.max(initial=0) > 255 else 1.0
+        grey = levels_to_uint8(a, scale)
         return np.ascontiguousarray(np.repeat(grey[..., None], 3, axis=-1)), None
     if img.mode == "F":
         a = np.asarray(img).astype(np.float64)
         check_finite(a, "image")
-        grey = np.clip(np.rint(a * (255.0 if a.max(initial=0) <= 1.0 else 1.0)), 0, 255).astype(np.uint8)
+        grey = levels_to_uint8(a, 255.0 if a.max(initial=0) <= 1.0 else 1.0)
         return np.ascontiguousarray(np.repeat(grey[..., None], 3, axis=-1)), None
     return np.ascontiguousarray(np.asarray(img.convert("RGB"))), None
 
@@ -355,7 +364,7 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
         if arr.dtype == np.uint8:
             u8 = arr
         elif arr.dtype == np.uint16:  # 16-bit images: scale to 8 bits
-            u8 = np.clip(np.rint(arr.astype(np.float64) * (255.0 / 65535.0)), 0, 255).astype(np.uint8)
+            u8 = levels_to_uint8(arr.astype(np.float64), UINT16_TO_UINT8)
         elif arr.dtype.kind in "fc" or arr.dtype.kind in "iub":
             f = arr.astype(np.float64)
             check_finite(f, "image")
@@ -365,7 +374,7 @@ def read_image(source: Any) -> tuple[np.ndarray, np.ndarray | None, dict, str]:
                     "pass uint8 for 0..255 images"
                 )
             scale = 255.0 if arr.dtype.kind == "f" else 1.0
-            u8 = np.clip(np.rint(f * scale), 0, 255).astype(np.uint8)
+            u8 = levels_to_uint8(f, scale)
         else:
             raise ValueError(f"unsupported image dtype {arr.dtype}")
         alpha = np.ascontiguousarray(u8[..., 3]) if u8.shape[-1] == 4 else None
@@ -380,7 +389,8 @@ def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
     """``(H, W)`` bool object mask from a file, PIL image, tensor or array (:func:`load_view`'s ``mask``;
     the first channel of an ``(H, W, C)`` one).
 
-    Bool is used as it is, float thresholded at 0.5, 0/1 integers at 0, other integers (8-bit) at 125.
+    Bool is used as it is, float thresholded at :data:`~gen2sm.pixels.FLOAT_MASK_THRESHOLD`, 0/1 integers
+    at 0, other integers (8-bit) at :data:`~gen2sm.pixels.ALPHA_THRESHOLD`.
 
     Raises:
         ValueError: an unreadable file, not 2-D, another size than the image's ``shape``, or NaN/inf.
@@ -415,10 +425,10 @@ def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
         return arr
     if arr.dtype.kind == "f":
         check_finite(arr, "mask")
-        return arr > 0.5
+        return arr > FLOAT_MASK_THRESHOLD
     if arr.size and int(arr.max()) <= 1:  # a 0/1 integer mask
         return arr > 0
-    return arr > 125
+    return arr > ALPHA_THRESHOLD
 
 
 def generation_thumbnail(warp: np.ndarray, size: int) -> np.ndarray:
@@ -578,8 +588,9 @@ def _look_at(
 
 
 def _to_tensor(a: np.ndarray) -> torch.Tensor:
-    """``(H, W, 3)`` uint8 → ``(3, H, W)`` float32 in [0, 1] (numpy: much faster than torch here)."""
-    return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1), dtype=np.float32) * np.float32(1.0 / 255.0))
+    """``(H, W, 3)`` uint8 → ``(3, H, W)`` float32 in [0, 1] (numpy: much faster than torch here; the
+    reciprocal conversion of :func:`gen2sm.pixels.to_float`)."""
+    return torch.from_numpy(to_float(np.ascontiguousarray(a.transpose(2, 0, 1), dtype=np.float32), reciprocal=True))
 
 
 def score_image(warp: np.ndarray, size: int) -> torch.Tensor:
@@ -609,7 +620,7 @@ def load_view(
     size: int = 256,
     margin: float = 0.05,
     exact_look_at: bool = False,
-    white_threshold: int = 250,
+    white_threshold: int = WHITE_THRESHOLD,
     meta: Mapping[str, Any] | None = None,
     name: str | None = None,
     min_object_size: int = 4,
@@ -622,11 +633,13 @@ def load_view(
             ``(3|4, H, W)`` in [0, 1], PIL image, or a synthetic render (an object with ``image``,
             ``mask``, ``K`` and ``meta`` attributes, such as :class:`gen2sm.data.synthetic.Render`).
         mask: object mask — file path or array ``(H, W)``: bool, 0/1 integers, 8-bit thresholded at
-            125, or float thresholded at 0.5; ``"auto"`` (an automatic mask, :mod:`gen2sm.masks`:
+            125 (:data:`~gen2sm.pixels.ALPHA_THRESHOLD`), or float thresholded at 0.5
+            (:data:`~gen2sm.pixels.FLOAT_MASK_THRESHOLD`); ``"auto"`` (an automatic mask, :mod:`gen2sm.masks`:
             GrabCut seeded from the border, no weights) or a :class:`gen2sm.masks.Masker`. Default:
             the alpha channel if there is one, else, on a white background
             (:func:`gen2sm.masks.plain_background`), the pixels that are not white (some channel
-            ``<= white_threshold``), else ``"auto"``. Which one was used is ``View.original["mask_method"]``.
+            ``<= white_threshold``, :data:`~gen2sm.pixels.WHITE_THRESHOLD` by default), else ``"auto"``.
+            Which one was used is ``View.original["mask_method"]``.
         K: ``(3, 3)`` intrinsics in pixels. Default: the render's K or a PNG's metadata K if present,
             else ``f = sqrt(w^2 + h^2)`` with the principal point at the image centre.
         elevation: elevation of the camera looking at the object, in degrees, if known; within
@@ -724,9 +737,9 @@ def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_thr
     elif mask is not None:
         m, method = _read_mask(mask, (h, w)), "given"
     elif alpha is not None:
-        m, method = alpha > 125, "alpha"
+        m, method = alpha > ALPHA_THRESHOLD, "alpha"
     else:
-        m, method = (rgb <= white_threshold).any(axis=-1), "white background"
+        m, method = ~is_white(rgb, white_threshold), "white background"
     if not m.any():
         raise ValueError(
             f"no object found in {name}: the mask is empty; pass mask=, or an image whose "

@@ -64,6 +64,7 @@ import torch
 
 from gen2sm.backbones.base import Capabilities, Condition, GeneratedViews, NovelViewBackbone
 from gen2sm.diffusion import epsilon_from_x0, scaled_linear_alphas_cumprod
+from gen2sm.pixels import ZERO123_FOV
 
 __all__ = ["OracleBackbone"]
 
@@ -104,7 +105,7 @@ class OracleBackbone(NovelViewBackbone):
         mesh: Any,
         resolution: int = 32,
         render_size: int = 128,
-        fov: float = 49.1,
+        fov: float = ZERO123_FOV,
         lighting: str = "lit",
         image_size: int = 256,
         latent_scale: float = 0.05,

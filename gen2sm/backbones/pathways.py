@@ -49,6 +49,7 @@ import torch
 
 from gen2sm import geometry
 from gen2sm.backbones.camera import camera_embedding
+from gen2sm.pixels import SPLAT_FOREGROUND_DARKNESS
 
 __all__ = [
     "PATHWAYS", "RAY_FOV", "RAY_RADIUS", "RAY_CHANNELS", "SPHERE_RADIUS", "WARP_CHANNELS",
@@ -67,8 +68,9 @@ RAY_CHANNELS = 6
 SPHERE_RADIUS = 0.5
 WARP_CHANNELS = 4
 SPLAT_CHANNELS = 6
-#: a condition pixel is the object's where some channel is darker than white by more than this ([0, 1] units)
-FOREGROUND_THRESHOLD = 0.03
+#: a condition pixel is the object's where some channel is darker than white by more than this ([0, 1] units;
+#: :data:`gen2sm.pixels.SPLAT_FOREGROUND_DARKNESS`, which says why it is not the loader's white rule)
+FOREGROUND_THRESHOLD = SPLAT_FOREGROUND_DARKNESS
 
 
 def input_channels(image_channels: int, pathways: Sequence[str]) -> int:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from gen2sm.pixels import to_uint8
+
 __all__ = ["BACKGROUNDS", "textured_background", "composite"]
 
 #: the kinds :func:`textured_background` makes
@@ -48,7 +50,8 @@ def textured_background(kind: str, rng: np.random.Generator, size: int) -> np.nd
     if kind == "noise":
         n = cv2.resize(rng.random((size // 8, size // 8, 3)), (size, size), interpolation=cv2.INTER_CUBIC)
         lo, hi = rng.random((2, 3))
-        return (np.clip(lo + (hi - lo) * n, 0, 1) * 255).astype(np.uint8)
+        # truncated, not rounded: the seeded backgrounds stay those the recorded mask results were measured on
+        return to_uint8(lo + (hi - lo) * n, rounding="down")
     if kind == "stripes":
         yy, xx = np.mgrid[:size, :size]
         f, a = rng.uniform(0.05, 0.3), rng.uniform(0, np.pi)

@@ -43,6 +43,7 @@ import numpy as np
 
 from gen2sm.data.e2vg import quaternion_to_rotation
 from gen2sm.data.pose_pairs import ObjectViews, stack_poses
+from gen2sm.pixels import mask_to_uint8
 
 __all__ = ["read_folder", "read_colmap", "render_folder_dataset"]
 
@@ -182,7 +183,7 @@ def render_folder_dataset(objects: list[str], views: int, root: str | Path, seed
                 el, az = float(rng.uniform(*elevation)), float(rng.uniform(0.0, 360.0))
                 r = renderer.render(el, az)
                 save_render(r, folder / "images" / f"{v:03d}.png")
-                Image.fromarray((r.mask * 255).astype(np.uint8)).save(folder / "masks" / f"{v:03d}.png")
+                Image.fromarray(mask_to_uint8(r.mask)).save(folder / "masks" / f"{v:03d}.png")
                 frames.append({"image": f"images/{v:03d}.png", "mask": f"masks/{v:03d}.png", "pose": r.pose.tolist(),
                                "K": np.asarray(r.K).tolist()})
         (folder / "poses.json").write_text(json.dumps({"object": str(name), "z_up": True, "reference": 0, "frames": frames}, indent=1))

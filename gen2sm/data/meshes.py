@@ -23,6 +23,7 @@ import numpy as np
 
 from gen2sm._checks import check_positive_int
 from gen2sm._optional import optional_import
+from gen2sm.pixels import to_uint8
 
 if TYPE_CHECKING:
     import trimesh
@@ -339,7 +340,7 @@ def _coloured_mesh(parts: list[dict[str, Any]]) -> trimesh.Trimesh:
         rgb = np.clip(np.asarray(p["colour"])[None, :] * shade[:, None], 0.0, 0.9)
         vertices.append(w)
         faces.append(f + n)
-        colours.append(np.concatenate([np.round(rgb * 255.0), np.full((len(w), 1), 255.0)], axis=1))
+        colours.append(np.concatenate([to_uint8(rgb), np.full((len(w), 1), 255.0)], axis=1))
         n += len(w)
     return _trimesh().Trimesh(
         vertices=np.concatenate(vertices),

@@ -71,6 +71,7 @@ from gen2sm._optional import optional_import  # noqa: E402
 from gen2sm.data.meshes import MESH_NAMES, MeshLike, load_mesh, normalise_mesh, procedural_object, save_mesh  # noqa: E402
 from gen2sm.geometry import camera_center, rotation_z, viewpoint_to_pose  # noqa: E402
 from gen2sm.images import META_KEY, read_render_meta  # noqa: E402  (the PNG metadata's one reader)
+from gen2sm.pixels import WHITE_THRESHOLD, ZERO123_FOV, to_float  # noqa: E402
 
 if TYPE_CHECKING:
     import trimesh
@@ -88,8 +89,9 @@ __all__ = [
 ]
 
 
-#: Largest value of any channel of an object pixel, so that object pixels are never pure white.
-MAX_OBJECT_VALUE = 250
+#: Largest value of any channel of an object pixel, so that object pixels are never pure white: the
+#: white rule (:data:`gen2sm.pixels.WHITE_THRESHOLD`, every channel above it) recovers the mask exactly.
+MAX_OBJECT_VALUE = WHITE_THRESHOLD
 
 
 # World-fixed lighting of the "lit" mode: ambient intensity (linear) and directional lights given as
@@ -290,7 +292,7 @@ class Renderer:
         self,
         mesh: MeshLike | str | os.PathLike,
         size: int = 128,
-        fov: float = 49.1,
+        fov: float = ZERO123_FOV,
         lighting: str = "lit",
         *,
         name: str | None = None,
@@ -390,10 +392,10 @@ class Renderer:
         )
         if kind == "face":
             smooth = False
-            colors = np.repeat(np.asarray(geometry.visual.face_colors, dtype=np.float64), 3, axis=0) / 255.0
+            colors = to_float(np.repeat(np.asarray(geometry.visual.face_colors), 3, axis=0), np.float64)
         elif kind == "vertex":
             smooth = True
-            colors = np.asarray(geometry.visual.vertex_colors, dtype=np.float64) / 255.0
+            colors = to_float(geometry.visual.vertex_colors, np.float64)
         else:
             smooth = True
             colors = np.tile([0.6, 0.6, 0.6, 1.0], (len(geometry.vertices), 1))

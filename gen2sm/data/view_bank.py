@@ -247,12 +247,13 @@ def prepare_view(render: Any, size: int = 32, margin: float = 0.05) -> PreparedV
         ValueError: the render has no depth (one read back from a file).
     """
     from gen2sm.images import load_view, look_at_homography
+    from gen2sm.pixels import FLOAT_MASK_THRESHOLD
 
     if render.depth is None:
         raise ValueError("the render has no depth; render it with gen2sm.data.synthetic.Renderer")
     view = load_view(render, margin=margin)
     image = model_size(view.image, size)
-    mask = F.interpolate(view.mask[None, None].float(), size=(size, size), mode="area")[0, 0] > 0.5
+    mask = F.interpolate(view.mask[None, None].float(), size=(size, size), mode="area")[0, 0] > FLOAT_MASK_THRESHOLD
     K = np.asarray(render.K, dtype=np.float64)
     H, K_new, rect, _, side = look_at_homography(render.mask, K, margin=margin)
     scale = size / side

@@ -68,6 +68,7 @@ from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
 from gen2sm.images import MODEL_INPUTS
 from gen2sm.matching import build_matcher
 from gen2sm.matching.base import Matcher, Matches
+from gen2sm.pixels import ZERO123_FOCAL, to_float, to_uint8
 
 __all__ = ["One2345Elevation", "hypothesis_poses", "sampson_distance", "fundamental_matrix", "OFFSETS"]
 
@@ -75,8 +76,6 @@ __all__ = ["One2345Elevation", "hypothesis_poses", "sampson_distance", "fundamen
 OFFSETS = ((1.0, 0.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 1.0))
 #: view pairs whose relative rotation is the same at every elevation (the higher view, the lower view and the image, on one meridian)
 UNINFORMATIVE = ((0, 1), (0, 4), (1, 4))
-#: Zero123's focal length as a fraction of the image side (f = 280 px at 256 px: a 49.1° field of view)
-ZERO123_FOCAL = 280.0 / 256.0
 
 
 def hypothesis_poses(elevation: float, offset: float = 10.0, include_image: bool = False) -> np.ndarray:
@@ -406,7 +405,7 @@ class One2345Elevation(ElevationEstimator):
                 steps=self._steps(backbone), guidance=self.guidance, eta=self.eta,
                 generator=torch.Generator().manual_seed(self.seed + repeat), progress=progress,
             )
-        images = (out.images.float().clamp(0, 1) * 255).round() / 255.0  # 8-bit, as the official code's PNGs
+        images = to_float(to_uint8(out.images.float()))  # 8-bit, as the official code's PNGs
         size = images.shape[-1]
         nominal = np.array([[(self.focal or ZERO123_FOCAL) * size, 0.0, size / 2.0],
                             [0.0, (self.focal or ZERO123_FOCAL) * size, size / 2.0], [0.0, 0.0, 1.0]])

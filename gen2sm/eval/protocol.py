@@ -36,6 +36,8 @@ import dataclasses
 import os
 from pathlib import Path
 
+from gen2sm.pixels import ZERO123_FOCAL
+
 __all__ = ["PROTOCOLS", "ONE2345_REPEATS", "PAPER_DEPARTURES", "PAPER_PROTOCOL_TABLE", "Protocol", "get_protocol",
            "protocol_table_markdown"]
 
@@ -44,9 +46,6 @@ PROTOCOLS = ("paper",)
 
 #: One-2-3-45 repeats of the official code by dataset kind (``confs.elev_bsz.BSZ``: GSO 10, NAVI 5, custom 8)
 ONE2345_REPEATS = {"gso": 10, "navi": 5, "other": 8}
-
-#: Zero123's focal length as a fraction of the image side, which the official elevation code assumes (280 px at 256 px)
-_ZERO123_FOCAL = 280.0 / 256.0
 
 #: what ``--protocol paper`` cannot do as the released code does, and why
 PAPER_DEPARTURES = (
@@ -160,7 +159,7 @@ def get_protocol(name: str, dataset: str | os.PathLike | None = None, kind: str 
         "elevation=one2345", "elevation.search=official", "elevation.steps=75", "elevation.step_spacing=ldm",
         "elevation.guidance=3.0", "elevation.eta=1.0", f"elevation.repeats={ONE2345_REPEATS[dataset_kind]}",
         "elevation.offset=10.0", "elevation.drop=repeats", "elevation.min_matches=1", "elevation.translation=hypothesis",
-        "elevation.use_image=false", f"elevation.focal={_ZERO123_FOCAL!r}", "elevation.fallback=45.0",
+        "elevation.use_image=false", f"elevation.focal={ZERO123_FOCAL!r}", "elevation.fallback=45.0",
     ]  # the reference enters One-2-3-45 in the generation framing, as in the official code: the default
     departures = list(PAPER_DEPARTURES)
     if loftr_weights is not None:

@@ -45,6 +45,7 @@ import torch
 
 from gen2sm import geometry
 from gen2sm._checks import check_finite
+from gen2sm.pixels import FLOAT_MASK_THRESHOLD, GENERATED_BACKGROUND_TOLERANCE, to_uint8
 
 __all__ = ["Generator", "GeneratorOutput", "declared_meta", "fov_intrinsics", "frame_views", "matte"]
 
@@ -139,13 +140,15 @@ def fov_intrinsics(fov: float, width: int, height: int | None = None) -> np.ndar
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
-def matte(image: np.ndarray, background: Sequence[float] | float, tolerance: float = 12.0) -> np.ndarray:
+def matte(image: np.ndarray, background: Sequence[float] | float,
+          tolerance: float = GENERATED_BACKGROUND_TOLERANCE) -> np.ndarray:
     """The object mask of an image on a flat background: pixels farther than ``tolerance`` from it.
 
     Args:
         image: ``(H, W, 3)`` uint8.
         background: the background colour, 8-bit levels (one value for a grey, or RGB).
-        tolerance: largest channel difference (8-bit levels) still counted as background.
+        tolerance: largest channel difference (8-bit levels) still counted as background
+            (:data:`gen2sm.pixels.GENERATED_BACKGROUND_TOLERANCE` by default).
 
     Returns:
         ``(H, W)`` bool, True on the object.
@@ -163,7 +166,7 @@ def frame_views(
     size: int,
     background: Sequence[float] | float = 255.0,
     alpha: torch.Tensor | np.ndarray | None = None,
-    tolerance: float = 12.0,
+    tolerance: float = GENERATED_BACKGROUND_TOLERANCE,
     margin: float = 0.05,
     min_object_fraction: float = 1e-3,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -186,7 +189,8 @@ def frame_views(
         fov: the generator's field of view, degrees.
         size: the scorer's image side (``backbone.capabilities.image_size``).
         background: the generator's background colour, 8-bit levels.
-        alpha: optional ``(N, H, W)`` alpha in [0, 1] (thresholded at 0.5), instead of matting.
+        alpha: optional ``(N, H, W)`` alpha in [0, 1] (thresholded at 0.5,
+            :data:`gen2sm.pixels.FLOAT_MASK_THRESHOLD`), instead of matting.
         tolerance: see :func:`matte`.
         margin: the look-at margin (the query's: 0.05).
         min_object_fraction: smallest fraction of pixels a matte must keep to be used.
@@ -208,9 +212,9 @@ def frame_views(
     K = fov_intrinsics(fov, w, h)
     out, out_el, out_az = [], [], []
     for i in range(n):
-        rgb = (x[i].clamp(0, 1).permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+        rgb = to_uint8(x[i].permute(1, 2, 0).numpy())
         if alpha is not None:
-            m = torch.as_tensor(alpha[i]).detach().float().cpu().numpy() > 0.5
+            m = torch.as_tensor(alpha[i]).detach().float().cpu().numpy() > FLOAT_MASK_THRESHOLD
         else:
             m = matte(rgb, background, tolerance)
         if m.mean() < min_object_fraction or m.all():

@@ -45,6 +45,7 @@ from gen2sm.generators.base import (
     declared_meta,
     frame_views,
 )
+from gen2sm.pixels import GENERATED_BACKGROUND_TOLERANCE, to_float, to_uint8
 
 __all__ = ["VIEW_KEYS", "FilesGenerator", "read_views", "write_views"]
 
@@ -133,8 +134,8 @@ def read_views(path: str | os.PathLike) -> dict[str, Any]:
     framed = doc.get("framed", False)
     if not isinstance(framed, bool):
         raise ValueError(f"'{jpath}': 'framed' must be true or false, got {framed!r}")
-    x = torch.from_numpy(np.stack(images).transpose(0, 3, 1, 2).astype(np.float32) / 255.0)
-    alpha = torch.from_numpy(np.stack(alphas).astype(np.float32) / 255.0) if any_alpha else None
+    x = torch.from_numpy(to_float(np.stack(images).transpose(0, 3, 1, 2)))
+    alpha = torch.from_numpy(to_float(np.stack(alphas))) if any_alpha else None
     return {
         "images": x, "alpha": alpha, "elevation": torch.tensor(el, dtype=torch.float64),
         "azimuth": torch.tensor(az, dtype=torch.float64), "fov": None if fov is None else float(fov), "framed": framed,
@@ -172,7 +173,7 @@ def write_views(
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    imgs = images if images.dtype == torch.uint8 else (images.float().clamp(0, 1) * 255).round().to(torch.uint8)
+    imgs = images if images.dtype == torch.uint8 else to_uint8(images.float())
     el = torch.as_tensor(elevation, dtype=torch.float64).reshape(-1).tolist()
     az = torch.as_tensor(azimuth, dtype=torch.float64).reshape(-1).tolist()
     if imgs.ndim != 4 or imgs.shape[1] != 3 or not (imgs.shape[0] == len(el) == len(az)):
@@ -202,10 +203,12 @@ class FilesGenerator(Generator):
         path: the folder holding ``views.json`` and the images.
         fov: the views' field of view in degrees, when ``views.json`` gives none (``None``: the
             camera :func:`gen2sm.images.load_view` assumes for an image without intrinsics).
-        tolerance: matting tolerance for RGB views on white (8-bit levels; :func:`gen2sm.generators.base.matte`).
+        tolerance: matting tolerance for RGB views on white (8-bit levels; :func:`gen2sm.generators.base.matte`,
+            :data:`gen2sm.pixels.GENERATED_BACKGROUND_TOLERANCE` by default).
     """
 
-    def __init__(self, path: str | os.PathLike, fov: float | None = None, tolerance: float = 12.0) -> None:
+    def __init__(self, path: str | os.PathLike, fov: float | None = None,
+                 tolerance: float = GENERATED_BACKGROUND_TOLERANCE) -> None:
         self.path = Path(os.path.expanduser(str(path)))
         if fov is not None and not 0.0 < float(fov) < 180.0:
             raise ValueError(f"fov must be in (0, 180) degrees, got {fov}")

@@ -20,6 +20,7 @@ import numpy as np
 from gen2sm.masks.base import Masker, MaskRefused, as_rgb_uint8, border_sides, check_mask, iou
 from gen2sm.masks.grabcut import GrabCutMasker
 from gen2sm.masks.rembg import RembgMasker
+from gen2sm.pixels import WHITE_THRESHOLD
 
 __all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "iou", "GrabCutMasker", "RembgMasker", "build_masker", "plain_background",
            "MASKERS"]
@@ -41,11 +42,11 @@ def build_masker(masker: Masker | str = "grabcut", **kwargs: Any) -> Masker:
     return MASKERS[masker](**kwargs)
 
 
-def plain_background(image: Any, white_threshold: int = 250, min_white: float = 0.5, border: int = 2) -> bool:
+def plain_background(image: Any, white_threshold: int = WHITE_THRESHOLD, min_white: float = 0.5, border: int = 2) -> bool:
     """Whether an image's background is white: at least ``min_white`` of its ``border``-pixel frame is white.
 
-    White means every channel above ``white_threshold`` (the rule :func:`gen2sm.images.load_view`
-    uses to find the object in a render). Half the frame is enough, so an object that reaches the
+    White means every channel above ``white_threshold`` (:data:`~gen2sm.pixels.WHITE_THRESHOLD`, the
+    rule :func:`gen2sm.images.load_view` uses to find the object in a render). Half the frame is enough, so an object that reaches the
     border of a render (over up to half of it) still counts as on white; a photo's border is almost
     never white.
 

@@ -26,6 +26,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from gen2sm.pixels import to_uint8
+
 __all__ = ["Masker", "MaskRefused", "check_mask", "border_sides", "iou", "as_rgb_uint8"]
 
 
@@ -44,7 +46,7 @@ def as_rgb_uint8(image: Any) -> np.ndarray:
         raise ValueError(f"a masker takes an (H, W, 3) RGB image, got shape {a.shape}")
     a = a[..., :3]
     if a.dtype != np.uint8:
-        a = (np.clip(a.astype(np.float64), 0.0, 1.0) * 255.0).round().astype(np.uint8)
+        a = to_uint8(a.astype(np.float64))
     return np.ascontiguousarray(a)
 
 

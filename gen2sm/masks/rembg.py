@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from gen2sm.masks.base import Masker
+from gen2sm.pixels import to_float
 
 __all__ = ["RembgMasker"]
 
@@ -68,5 +69,5 @@ class RembgMasker(Masker):
         masks = self.session.predict(Image.fromarray(rgb))
         if not masks:
             return np.zeros(rgb.shape[:2], bool)
-        soft = np.max([np.asarray(m.convert("L").resize((rgb.shape[1], rgb.shape[0])), dtype=np.float64) / 255.0 for m in masks], 0)
+        soft = np.max([to_float(m.convert("L").resize((rgb.shape[1], rgb.shape[0])), np.float64) for m in masks], 0)
         return soft >= self.threshold

@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from gen2sm import pixels
+
 __all__ = ["MATCHERS", "Matcher", "Matches", "to_uint8", "foreground", "on_mask"]
 
 #: matcher names accepted by :func:`gen2sm.matching.build_matcher` (the ``matcher=`` option of the elevation estimator)
@@ -73,7 +75,7 @@ def to_uint8(image: Any) -> np.ndarray:
         t = image.detach().float().cpu()
         if t.ndim != 3 or t.shape[0] != 3:
             raise ValueError(f"image tensors must be (3, H, W) in [0, 1], got shape {tuple(t.shape)}")
-        return np.ascontiguousarray((t.clamp(0, 1).permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8))
+        return np.ascontiguousarray(pixels.to_uint8(t.permute(1, 2, 0).numpy()))
     a = np.asarray(image)
     if a.ndim != 3 or a.shape[-1] != 3 or a.dtype != np.uint8:
         raise ValueError(f"image arrays must be (H, W, 3) uint8, got shape {a.shape} and dtype {a.dtype}")
@@ -90,9 +92,10 @@ def on_mask(mask: Any, points: np.ndarray) -> np.ndarray:
     return mask[yi, xi]
 
 
-def foreground(image_u8: np.ndarray, threshold: int = 245) -> np.ndarray:
-    """``(H, W)`` bool: pixels that are not white (some channel ``<= threshold``), as One-2-3-45 keeps matches."""
-    return (image_u8 <= threshold).any(axis=-1)
+def foreground(image_u8: np.ndarray, threshold: int = pixels.ONE2345_WHITE_THRESHOLD) -> np.ndarray:
+    """``(H, W)`` bool: pixels that are not white (some channel ``<= threshold``), as One-2-3-45 keeps matches
+    (:data:`gen2sm.pixels.ONE2345_WHITE_THRESHOLD`, not the loader's :data:`gen2sm.pixels.WHITE_THRESHOLD`)."""
+    return ~pixels.is_white(image_u8, threshold)
 
 
 class Matcher(ABC):
@@ -105,7 +108,7 @@ class Matcher(ABC):
     def match(self, image0: Any, image1: Any) -> Matches:
         """Matches between two images (``(3, H, W)`` float in [0, 1] or ``(H, W, 3)`` uint8)."""
 
-    def match_foreground(self, image0: Any, image1: Any, threshold: int = 245) -> Matches:
+    def match_foreground(self, image0: Any, image1: Any, threshold: int = pixels.ONE2345_WHITE_THRESHOLD) -> Matches:
         """:meth:`match`, keeping only matches whose two endpoints are on the object (not white)."""
         a, b = to_uint8(image0), to_uint8(image1)
         m = self.match(a, b)

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from gen2sm.matching.base import Matcher, Matches, to_uint8
+from gen2sm.pixels import to_float
 
 __all__ = ["LoFTRMatcher", "load_loftr_state"]
 
@@ -110,7 +111,7 @@ class LoFTRMatcher(Matcher):
     def _gray(self, image: np.ndarray) -> torch.Tensor:
         """``(1, 1, size, size)`` float32 grayscale in [0, 1] of an ``(H, W, 3)`` uint8 image (area resize), on the device."""
         g = cv2.resize(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), (self.size, self.size), interpolation=cv2.INTER_AREA)
-        return torch.from_numpy(g.astype(np.float32) / 255.0)[None, None].to(self.device)
+        return torch.from_numpy(to_float(g))[None, None].to(self.device)
 
     @torch.no_grad()
     def match(self, image0: Any, image1: Any) -> Matches:

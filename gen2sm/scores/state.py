@@ -44,6 +44,7 @@ from safetensors.torch import load_file, save_file
 
 from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.images import View
+from gen2sm.pixels import to_uint8
 
 __all__ = ["STATE_VERSION", "IntermediateViews", "ReferenceState", "class_path"]
 
@@ -242,7 +243,7 @@ def _atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
 def _contact_sheet(images: torch.Tensor, path: Path, max_cols: int = 8) -> None:
     from PIL import Image
 
-    imgs = images if images.dtype == torch.uint8 else (images.clamp(0, 1) * 255).round().to(torch.uint8)
+    imgs = images if images.dtype == torch.uint8 else to_uint8(images)
     n, _, h, w = imgs.shape
     cols = min(max_cols, n)
     rows = math.ceil(n / cols)

@@ -35,6 +35,7 @@ from gen2sm.backbones.base import Condition, NovelViewBackbone
 from gen2sm.generators.backbone import BackboneGenerator
 from gen2sm.generators.base import Generator
 from gen2sm.images import View
+from gen2sm.pixels import to_float, to_uint8
 from gen2sm.scores.denoising import DenoiserObjective, DenoisingScore, RowBlock
 from gen2sm.scores.state import IntermediateViews, ReferenceState
 
@@ -113,8 +114,8 @@ class TwoSideScore(DenoisingScore):
         out = self.generator.generate(backbone, view, elevation, progress=progress)
         with torch.no_grad():
             # Views are stored as 8-bit images, as the official code re-reads them from PNG files.
-            images_u8 = (out.images.float().clamp(0, 1) * 255).round().to(torch.uint8).cpu()
-            images = images_u8.float() / 255.0
+            images_u8 = to_uint8(out.images.float()).cpu()
+            images = to_float(images_u8)
             cond = self.encode_chunked(backbone, images.to(backbone.device), out.meta, self.encode_batch)
             x0 = self.encode_target_chunked(
                 backbone, images.to(backbone.device), out.meta, self.encode_batch, self.rng(1)

@@ -11,12 +11,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from gen2sm.pixels import to_uint8
+
 __all__ = ["sample_grid", "loss_curve", "upscale"]
 
 
 def upscale(images: torch.Tensor, factor: int) -> np.ndarray:
     """``(B, 3, S, S)`` in [0, 1] → ``(B, S f, S f, 3)`` uint8, nearest-neighbour (pixels stay visible)."""
-    a = (images.detach().float().clamp(0, 1).cpu().numpy() * 255).round().astype(np.uint8).transpose(0, 2, 3, 1)
+    a = to_uint8(images.detach().float().cpu().numpy()).transpose(0, 2, 3, 1)
     return a.repeat(factor, axis=1).repeat(factor, axis=2)
 
 
