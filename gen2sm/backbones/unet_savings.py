@@ -48,6 +48,17 @@ attention modules with their processors — by default diffusers' ``AttnProcesso
 diffusers' ``UNet2DConditionModel.forward`` and block forwards, with the same gradient
 checkpointing. :func:`check_supported` refuses a model outside that layout (class embeddings,
 FreeU, feed-forward chunking, GLIGEN, ...).
+
+Why a forward of its own rather than diffusers' with a hook or a replaced module: (b) ends *inside*
+``down_blocks[0]``, between the self- and the cross-attention of its first transformer block, where
+the rows computed once are expanded to all; the stock ``UNet2DConditionModel``,
+``CrossAttnDownBlock2D``, ``Transformer2DModel`` and ``BasicTransformerBlock`` forwards have no
+seam there, so the stock forward could share the prefix only through per-call pre- and post-hooks
+on each of the prefix's modules (the time embedding, ``conv_in``, the ResNet, the norm, ``proj_in``,
+``norm1``, ``attn1``) that gather and re-expand the rows around each, which ``torch.compile`` of the
+call (:class:`~gen2sm.backbones.zero123.Zero123Backbone`'s ``compile``) would have to trace; and (a)
+skips ``norm2`` as well, which ``BasicTransformerBlock`` applies before it calls any attention
+processor.
 """
 
 from __future__ import annotations
@@ -264,6 +275,81 @@ def _transformer(tr: Any, x: torch.Tensor, context: torch.Tensor, single_token: 
 
 
 # -- forward ------------------------------------------------------------------------------------------
+def _prefix(unet: Any, sample: torch.Tensor, timestep: torch.Tensor,
+            share: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[torch.Tensor, ...]:
+    """Step 1, camera-independent: ``(emb, h0, x, start)`` — the time embedding, ``conv_in``'s output and,
+    when sharing, ``down_blocks[0]``'s first ResNet output ``x`` and its first transformer's tokens after
+    ``attn1`` (``start``), computed on the rows ``share[0]`` and expanded by ``share[1]``; else ``x, start = None``."""
+    src, t_src = (sample, timestep) if share is None else (sample.index_select(0, share[0]), timestep.index_select(0, share[0]))
+    emb = unet.time_embedding(unet.time_proj(t_src).to(dtype=sample.dtype), None)
+    if unet.time_embed_act is not None:
+        emb = unet.time_embed_act(emb)
+    h0 = unet.conv_in(src)
+    if share is None:
+        return emb, h0, None, None
+    blk0 = unet.down_blocks[0]
+    x = _maybe_ckpt(blk0, blk0.resnets[0], h0, emb)
+    tr0 = blk0.attentions[0]
+    start = _maybe_ckpt(tr0, lambda hh, b=tr0.transformer_blocks[0]: _self_attention(b, hh), _tr_in(tr0, x))
+    return tuple(v.index_select(0, share[1]) for v in (emb, h0, x, start))
+
+
+def _down(unet: Any, h: torch.Tensor, emb: torch.Tensor, context: torch.Tensor, single_token: bool,
+          x: torch.Tensor | None, start: torch.Tensor | None) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+    """Step 2, the down blocks from ``conv_in``'s output ``h`` (resuming after the prefix when ``start`` is given):
+    ``(h, skips)``."""
+    res: tuple[torch.Tensor, ...] = (h,)
+    for bi, blk in enumerate(unet.down_blocks):
+        if type(blk).__name__ == "CrossAttnDownBlock2D":
+            for i, (resnet, tr) in enumerate(zip(blk.resnets, blk.attentions)):
+                if bi == 0 and i == 0 and start is not None:
+                    h = _transformer(tr, x, context, single_token, start=start, first_done=True)
+                else:
+                    h = _maybe_ckpt(blk, resnet, h, emb)
+                    h = _transformer(tr, h, context, single_token)
+                res += (h,)
+        else:
+            for resnet in blk.resnets:
+                h = _maybe_ckpt(blk, resnet, h, emb)
+                res += (h,)
+        if blk.downsamplers is not None:
+            for down in blk.downsamplers:
+                h = down(h)
+            res += (h,)
+    return h, res
+
+
+def _mid(unet: Any, h: torch.Tensor, emb: torch.Tensor, context: torch.Tensor, single_token: bool) -> torch.Tensor:
+    """Step 3, ``UNetMidBlock2DCrossAttn``: ResNet, then (transformer, ResNet) pairs."""
+    mid = unet.mid_block
+    h = mid.resnets[0](h, emb)
+    for tr, resnet in zip(mid.attentions, mid.resnets[1:]):
+        h = _transformer(tr, h, context, single_token)
+        h = _maybe_ckpt(mid, resnet, h, emb)
+    return h
+
+
+def _up(unet: Any, h: torch.Tensor, res: tuple[torch.Tensor, ...], emb: torch.Tensor, context: torch.Tensor,
+        single_token: bool, forward_upsample_size: bool) -> torch.Tensor:
+    """Step 4, the up blocks, consuming the skips ``res`` of :func:`_down` from the last."""
+    upsample_size = None
+    for i, blk in enumerate(unet.up_blocks):
+        n = len(blk.resnets)
+        skips, res = res[-n:], res[:-n]
+        if i < len(unet.up_blocks) - 1 and forward_upsample_size:
+            upsample_size = res[-1].shape[2:]
+        cross = type(blk).__name__ == "CrossAttnUpBlock2D"
+        for j, resnet in enumerate(blk.resnets):
+            h = torch.cat([h, skips[-1 - j]], dim=1)
+            h = _maybe_ckpt(blk, resnet, h, emb)
+            if cross:
+                h = _transformer(blk.attentions[j], h, context, single_token)
+        if blk.upsamplers is not None:
+            for up in blk.upsamplers:
+                h = up(h, upsample_size)
+    return h
+
+
 def unet_forward(
     unet: Any,
     sample: torch.Tensor,
@@ -275,6 +361,8 @@ def unet_forward(
     check: bool = True,
 ) -> torch.Tensor:
     """gen2sm's forward of a Zero123-layout ``UNet2DConditionModel``: equals ``unet(sample, timestep, encoder_hidden_states=context).sample``.
+
+    Its own forward, not diffusers' with hooks, because of where the savings sit (module docstring).
 
     Args:
         unet: the diffusers UNet (:func:`check_supported` layout).
@@ -292,76 +380,16 @@ def unet_forward(
     """
     if check:
         check_supported(unet, single_token=single_token, share_prefix=share is not None)
-    B = sample.shape[0]
     if not torch.is_tensor(timestep):
         timestep = torch.tensor([timestep], device=sample.device)
     if timestep.ndim == 0:
         timestep = timestep[None]
-    timestep = timestep.to(sample.device).expand(B)
-    up_factor = 2**unet.num_upsamplers
-    forward_upsample_size = any(d % up_factor != 0 for d in sample.shape[-2:])
-
-    # 1. prefix (camera-independent): time embedding, conv_in, down_blocks[0] up to its first attn2
-    src, t_src = (sample, timestep) if share is None else (sample.index_select(0, share[0]), timestep.index_select(0, share[0]))
-    emb = unet.time_embedding(unet.time_proj(t_src).to(dtype=sample.dtype), None)
-    if unet.time_embed_act is not None:
-        emb = unet.time_embed_act(emb)
-    h0 = unet.conv_in(src)
-    blk0 = unet.down_blocks[0]
-    if share is not None:
-        x = _maybe_ckpt(blk0, blk0.resnets[0], h0, emb)
-        tr0 = blk0.attentions[0]
-        start = _tr_in(tr0, x)
-        start = _maybe_ckpt(tr0, lambda hh, b=tr0.transformer_blocks[0]: _self_attention(b, hh), start)
-        inv = share[1]
-        emb, h0, x, start = (v.index_select(0, inv) for v in (emb, h0, x, start))
-
-    # 2. down
-    res: tuple[torch.Tensor, ...] = (h0,)
-    h = h0
-    for bi, blk in enumerate(unet.down_blocks):
-        if type(blk).__name__ == "CrossAttnDownBlock2D":
-            for i, (resnet, tr) in enumerate(zip(blk.resnets, blk.attentions)):
-                if bi == 0 and i == 0 and share is not None:
-                    h = _transformer(tr, x, context, single_token, start=start, first_done=True)
-                else:
-                    h = _maybe_ckpt(blk, resnet, h, emb)
-                    h = _transformer(tr, h, context, single_token)
-                res += (h,)
-        else:
-            for resnet in blk.resnets:
-                h = _maybe_ckpt(blk, resnet, h, emb)
-                res += (h,)
-        if blk.downsamplers is not None:
-            for down in blk.downsamplers:
-                h = down(h)
-            res += (h,)
-
-    # 3. mid
-    mid = unet.mid_block
-    h = mid.resnets[0](h, emb)
-    for tr, resnet in zip(mid.attentions, mid.resnets[1:]):
-        h = _transformer(tr, h, context, single_token)
-        h = _maybe_ckpt(mid, resnet, h, emb)
-
-    # 4. up
-    upsample_size = None
-    for i, blk in enumerate(unet.up_blocks):
-        n = len(blk.resnets)
-        skips, res = res[-n:], res[:-n]
-        if i < len(unet.up_blocks) - 1 and forward_upsample_size:
-            upsample_size = res[-1].shape[2:]
-        cross = type(blk).__name__ == "CrossAttnUpBlock2D"
-        for j, resnet in enumerate(blk.resnets):
-            h = torch.cat([h, skips[-1 - j]], dim=1)
-            h = _maybe_ckpt(blk, resnet, h, emb)
-            if cross:
-                h = _transformer(blk.attentions[j], h, context, single_token)
-        if blk.upsamplers is not None:
-            for up in blk.upsamplers:
-                h = up(h, upsample_size)
-
-    # 5. out
+    timestep = timestep.to(sample.device).expand(sample.shape[0])
+    forward_upsample_size = any(d % 2**unet.num_upsamplers != 0 for d in sample.shape[-2:])
+    emb, h0, x, start = _prefix(unet, sample, timestep, share)
+    h, res = _down(unet, h0, emb, context, single_token, x, start)
+    h = _mid(unet, h, emb, context, single_token)
+    h = _up(unet, h, res, emb, context, single_token, forward_upsample_size)
     if unet.conv_norm_out is not None:
         h = unet.conv_act(unet.conv_norm_out(h))
     return unet.conv_out(h)

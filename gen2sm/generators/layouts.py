@@ -20,10 +20,14 @@ Sources:
   per-frame elevations absolute (the polar angle given to the model is ``90° − elevation``). gen2sm's
   default orbit keeps the reference's elevation on every frame.
 
-**Unconfirmed**: no source states whether Zero123++'s or SV3D's azimuths turn counter-clockwise seen
-from +z, as gen2sm's do; their published azimuths are used as gen2sm azimuths as they are. Were a
-model to turn the other way, its views would be mirrored (azimuth → −azimuth): check it on a first
-run with real weights on a render of known pose.
+**Azimuth direction**: in both models the camera moves along its own +x as the azimuth grows
+(counter-clockwise seen from +z, gen2sm's convention), so their published azimuths are gen2sm
+azimuths as they are. Zero123++: its teaser image (SUDO-AI-3D/zero123plus
+``resources/teaser-low.jpg``), and TencentARC/InstantMesh ``src/utils/camera_util.py``, which
+reconstructs a mesh from the six v1.2 views with cameras at ``spherical_camera_pose(azimuths=30, 90,
+…, 330, elevations=20/−10)`` — gen2sm's camera centre ``r (cos el cos az, cos el sin az, sin el)``,
+z up. SV3D: Stability-AI/generative-models ``scripts/demo/sv3d_helpers.py``, whose ``plot_3D``
+draws the orbit with the same formula, and that repository's demo GIF (``assets/sv3d.gif``).
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
 """``generator=sv3d``: SV3D_p's 21-frame orbit of the reference as the intermediate views.
 
 SV3D_p (Stability AI) turns one image into a 21-frame orbit around the object at per-frame camera
-angles. gen2sm runs it with its own sampler, written from the published sources (tags below: [S1] is
-Stability-AI/generative-models (sgm) ``scripts/sampling/simple_video_sample.py``,
-``configs/sv3d_p.yaml`` and ``sgm/modules/…``; #342 and #379 are its issues
-Stability-AI/generative-models#342 and #379; [P1] is the diffusers
-port chenguolin/sv3d-diffusers; [D1] is diffusers itself). Nothing here was run with the real
-weights: every convention names its source.
+angles. gen2sm runs it with its own sampling loop over diffusers' and kornia's stock parts, set up
+from the published sources (tags below: [S1] is Stability-AI/generative-models (sgm)
+``scripts/sampling/simple_video_sample.py``, ``configs/sv3d_p.yaml`` and ``sgm/modules/…``; #342 and
+#379 are its issues Stability-AI/generative-models#342 and #379; [P1] is the diffusers port
+chenguolin/sv3d-diffusers; [D1] is diffusers itself). Nothing here was run with the real weights:
+every convention names its source.
 
 One call (:meth:`SV3DGenerator.generate`):
 
@@ -22,17 +22,19 @@ One call (:meth:`SV3DGenerator.generate`):
    image (:func:`clip_input`), repeated per frame; ``concat`` = the VAE posterior **mode** of
    ``image + cond_aug · randn``, **unscaled**, repeated ×21, the UNet input being
    ``[noisy 4 | concat 4]``; ``cond_aug`` = 1e-5; ``image_only_indicator`` zeros.
-5. **Per-frame vector** (:class:`SV3DUNetSpatioTemporalConditionModel`): each id a sinusoid
-   ``[cos | sin]`` (max period 1e4) of width ``d | 2d | 2d`` (256 | 512 | 512 real), concatenated per
-   frame (5d = 1280) and added through ``add_embedding`` to the time embedding repeated over frames
-   ([S1] sv3d_p.yaml vector embedders; [P1] ``add_angle_proj`` layout).
-6. **Sampler** [S1]: EDM v-prediction denoiser (:func:`edm_v_scalings`), Karras sigmas σmax 700,
-   σmin 0.002, ρ 7 plus a final 0 (:func:`edm_sigmas`), Euler steps with churn 0, 50 steps (the port
-   uses 25 [P1]), initial latent ``randn · √(1 + σmax²)``.
+5. **Per-frame vector** (:class:`SV3DUNetSpatioTemporalConditionModel`, diffusers' stock UNet and
+   forward with :class:`SV3DCameraMixin`): each id a sinusoid ``[cos | sin]`` (max period 1e4) of width
+   ``d | 2d | 2d`` (256 | 512 | 512 real), concatenated per frame (5d = 1280) and added through
+   ``add_embedding`` to the time embedding repeated over frames ([S1] sv3d_p.yaml vector embedders;
+   [P1] ``add_angle_proj`` layout).
+6. **Sampler** [S1] (:func:`edm_scheduler`: diffusers' ``EDMEulerScheduler``): EDM v-prediction
+   preconditioning, Karras sigmas σmax 700, σmin 0.002, ρ 7 plus a final 0, Euler steps with churn 0,
+   50 steps (the port uses 25 [P1]), initial latent ``randn · √(1 + σmax²)``.
 7. **Guidance** [S1] ``TrianglePredictionGuider`` (:func:`triangle_guidance`): per-frame scale
    ``min + (max − min) · 2|v − round v|``, ``v = f/20`` — 1.0 at frames 0 and 20, 2.5 at frame 10; the
    unconditional branch zeroes **only** ``crossattn`` and ``concat``, the vector is kept [S1]; the
-   batch is ``[uncond, cond]`` as sgm's guider concatenates it.
+   batch is ``[uncond, cond]`` as sgm's guider concatenates it. sgm guides the denoised latent; gen2sm
+   guides the v-prediction, the same thing (:meth:`SV3DGenerator.guided_prediction`).
 8. **Decoding** — each frame on its own by the (2D, not temporal) ``AutoencoderKL`` at
    ``z / 0.18215`` [S1] (the port's SD-style VAE [P1]); ``(x + 1) / 2`` clamped to [0, 1]. sgm
    overwrites frame 20 with the input; the port does not [P1]: gen2sm keeps the generated frame.
@@ -46,9 +48,13 @@ Weights folder: the [P1] diffusers layout (``unet/``, ``vae/``, ``image_encoder/
 Non-Commercial Community License (``LICENSE-SV3D``; the current Hub card names the Stability AI
 Community License), the sgm code is MIT [S1].
 
-Unconfirmed (no source states it): whether SV3D's azimuth turns the same way as gen2sm's (counter-clockwise seen
-from +z) — the orbit's azimuths are used as gen2sm azimuths as they are; the 33.8° FOV; whether the
-port's SD-1.5 VAE equals SV3D's own first stage.
+Azimuth direction: SV3D's azimuth turns as gen2sm's does (counter-clockwise seen from +z, the camera
+moving along its own +x as the azimuth grows), so the orbit's azimuths are gen2sm azimuths as they
+are. Evidence: Stability-AI/generative-models ``scripts/demo/sv3d_helpers.py`` ``plot_3D`` draws the
+trajectory it is given with gen2sm's camera formula (``cos(elev) cos(azim), cos(elev) sin(azim),
+sin(elev)``, z up), and the SV3D demo GIF of that repository (``assets/sv3d.gif``) shows the orbit
+turning that way. Unconfirmed (no source states it): the 33.8° FOV; whether the port's SD-1.5 VAE
+equals SV3D's own first stage.
 
 diffusers and transformers are imported on first use: ``import gen2sm.generators.sv3d`` is cheap.
 """
@@ -64,10 +70,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 
 from gen2sm._checks import check_elevation, check_positive_int
 from gen2sm.backbones.base import resolve_device, resolve_dtype
+from gen2sm.backbones.zero123_io import CLIP_MEAN, CLIP_STD  # sgm's FrozenOpenCLIPImageEmbedder's ([S1] encoders/modules.py)
 from gen2sm.generators.base import (
     Generator,
     GeneratorOutput,
@@ -79,13 +85,13 @@ from gen2sm.generators.layouts import SV3D_FRAMES, sv3d_orbit
 __all__ = [
     "LATENT_SCALE",
     "LICENSE",
+    "SV3DCameraMixin",
     "SV3DGenerator",
     "SV3DUNetSpatioTemporalConditionModel",  # noqa: F822 (module __getattr__: built on first use)
     "camera_ids",
     "check_components",
     "clip_input",
-    "edm_sigmas",
-    "edm_v_scalings",
+    "edm_scheduler",
     "random_components",
     "sv3d_unet_class",
     "triangle_guidance",
@@ -95,9 +101,6 @@ __all__ = [
 LATENT_SCALE = 0.18215
 #: EDM discretisation of SV3D ([S1] sv3d_p.yaml ``EDMDiscretization``)
 SIGMA_MIN, SIGMA_MAX, RHO = 0.002, 700.0, 7.0
-#: OpenAI CLIP normalisation used by sgm's ``FrozenOpenCLIPImageEmbedder`` ([S1] encoders/modules.py)
-CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
-CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 #: the licence of the SV3D weights ([S1] model_licenses/LICENSE-SV3D, Hub stabilityai/sv3d card)
 LICENSE = (
     "Stability AI Non-Commercial Community License (SV3D weights, LICENSE-SV3D; the current Hub card names the "
@@ -109,134 +112,125 @@ _REQUIRED = ("unet", "vae", "image_encoder")
 
 # -- the UNet ---------------------------------------------------------------------------------------
 _UNET_CLASS: type | None = None
+_UNET_DOC = "SV3D_p's video UNet: diffusers' stock spatio-temporal UNet with a per-frame camera vector (SV3DCameraMixin)."
+
+
+class SV3DCameraMixin:
+    """What :class:`SV3DUNetSpatioTemporalConditionModel` adds to diffusers' stock spatio-temporal UNet.
+
+    ``forward(sample, timestep, encoder_hidden_states, added_time_ids)`` takes ``added_time_ids`` of
+    shape ``(B, F, 3)``: per frame ``[cond_aug, polar, azimuth]`` (radians, :func:`camera_ids`). It
+    runs the installed diffusers' own ``UNetSpatioTemporalConditionModel.forward`` [D1] (``sample``
+    ``(B, F, C, H, W)``, ``encoder_hidden_states`` ``(B, 1, D)`` repeated per frame,
+    ``image_only_indicator`` zeros) and changes one thing: the embedding every down, mid and up block
+    gets as ``temb`` is :meth:`frame_embedding`, one per frame, in place of the stock one (one per batch
+    item, repeated over the frames). It is swapped in by a forward pre-hook on each block, held for the
+    one call; the stock forward is given zero ids of its own ``(B, n)`` layout, whose embedding the
+    hooks discard.
+    """
+
+    def camera_embedding(self, added_time_ids: torch.Tensor) -> torch.Tensor:
+        """The per-frame sinusoids ``[cond_aug d | polar 2d | azimuth 2d]``, ``(B·F, 5d)`` float32.
+
+        Each a ``[cos | sin]`` sinusoid of the raw value, frequencies ``exp(−ln 1e4 · i / half)``
+        (sgm ``timestep_embedding`` [S1] = diffusers ``Timesteps(…, flip_sin_to_cos=True,
+        downscale_freq_shift=0)``), ``d = addition_time_embed_dim``; rows in ``(b, f)`` order.
+
+        Raises:
+            ValueError: ``added_time_ids`` is not ``(B, F, 3)`` or the config is not SV3D_p's layout.
+        """
+        from diffusers.models.embeddings import get_timestep_embedding
+
+        d = int(self.config.addition_time_embed_dim)
+        if int(self.config.projection_class_embeddings_input_dim) != 5 * d or d % 2:
+            raise ValueError(
+                f"SV3D_p's UNet needs projection_class_embeddings_input_dim = 5 * addition_time_embed_dim with an "
+                f"even addition_time_embed_dim (the [P1] layout: 1280 = 256 + 512 + 512), got "
+                f"{self.config.projection_class_embeddings_input_dim} and {d}"
+            )
+        if added_time_ids.ndim != 3 or added_time_ids.shape[-1] != 3:
+            raise ValueError(f"added_time_ids must be (B, F, 3) [cond_aug, polar, azimuth], got {tuple(added_time_ids.shape)}")
+        ids = added_time_ids.reshape(-1, 3).float()
+        aug = self.add_time_proj(ids[:, 0])  # the stock Timesteps(d, True, 0)
+        polar = get_timestep_embedding(ids[:, 1], 2 * d, flip_sin_to_cos=True, downscale_freq_shift=0)
+        azimuth = get_timestep_embedding(ids[:, 2], 2 * d, flip_sin_to_cos=True, downscale_freq_shift=0)
+        return torch.cat([aug, polar, azimuth], dim=-1)
+
+    def frame_embedding(self, timestep: torch.Tensor | float, added_time_ids: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
+        """The embedding every block gets, ``(B·F, time_embed_dim)``, in ``(b, f)`` row order.
+
+        The time embedding of ``timestep`` (one per batch item, repeated over the ``F`` frames, as
+        stock) plus ``add_embedding`` (Linear → SiLU → Linear) of :meth:`camera_embedding`, per frame.
+        """
+        batch, frames = sample.shape[:2]
+        t = timestep if torch.is_tensor(timestep) else torch.tensor([float(timestep)], dtype=torch.float32)
+        t = t.reshape(-1).to(sample.device).expand(batch)
+        emb = self.time_embedding(self.time_proj(t).to(dtype=sample.dtype))
+        emb = emb.repeat_interleave(frames, dim=0, output_size=batch * frames)
+        if tuple(added_time_ids.shape[:2]) != (batch, frames):
+            raise ValueError(f"added_time_ids must be (B, F, 3) = ({batch}, {frames}, 3), got {tuple(added_time_ids.shape)}")
+        return emb + self.add_embedding(self.camera_embedding(added_time_ids.to(sample.device)).to(emb.dtype))
+
+    def forward(self, sample: torch.Tensor, timestep: torch.Tensor | float, encoder_hidden_states: torch.Tensor,
+                added_time_ids: torch.Tensor, return_dict: bool = True) -> Any:
+        """The stock forward [D1] with :meth:`frame_embedding` as every block's ``temb`` (class docstring).
+
+        Args:
+            sample: ``(B, F, in_channels, H, W)``.
+            timestep: ``c_noise`` (a 0-d or ``(1,)``/``(B,)`` tensor, or a float).
+            encoder_hidden_states: ``(B, 1, cross_attention_dim)``.
+            added_time_ids: ``(B, F, 3)`` per-frame ``[cond_aug, polar, azimuth]``.
+            return_dict: return a ``UNetSpatioTemporalConditionOutput`` (else a tuple).
+
+        Returns:
+            ``(B, F, out_channels, H, W)`` (in ``.sample``).
+
+        Raises:
+            RuntimeError: the installed diffusers no longer hands every block its ``temb`` by keyword.
+        """
+        emb = self.frame_embedding(timestep, added_time_ids, sample)
+        blocks = [*self.down_blocks, self.mid_block, *self.up_blocks]
+        swapped = []
+
+        def per_frame(block: torch.nn.Module, args: tuple, kwargs: dict) -> tuple[tuple, dict]:
+            if not torch.is_tensor(kwargs.get("temb")) or kwargs["temb"].shape != emb.shape:
+                raise RuntimeError(f"{type(block).__name__} was not given temb={tuple(emb.shape)} by keyword: the installed "
+                                   "diffusers' UNetSpatioTemporalConditionModel.forward differs from the one SV3D's UNet wraps")
+            swapped.append(block)
+            return args, {**kwargs, "temb": emb}
+
+        handles = [b.register_forward_pre_hook(per_frame, with_kwargs=True, prepend=True) for b in blocks]
+        try:
+            n_ids = int(self.config.projection_class_embeddings_input_dim) // int(self.config.addition_time_embed_dim)
+            out = super().forward(sample, timestep, encoder_hidden_states, emb.new_zeros(sample.shape[0], n_ids),
+                                  return_dict=return_dict)
+        finally:
+            for h in handles:
+                h.remove()
+        if len(swapped) != len(blocks):
+            raise RuntimeError(f"{len(swapped)} of the UNet's {len(blocks)} blocks got the per-frame embedding")
+        return out
 
 
 def sv3d_unet_class() -> type:
     """The class :class:`SV3DUNetSpatioTemporalConditionModel` (built on first use: it imports diffusers).
 
-    A subclass of diffusers' stock ``UNetSpatioTemporalConditionModel`` [D1] that changes **only** the
-    additional embedding: the stock model embeds its ``added_time_ids`` ``(B, n)`` once per batch item,
-    every id at the width ``addition_time_embed_dim``, and repeats the sum over the frames; SV3D_p's
-    vector is **per frame** and its angles are twice as wide ([S1] sv3d_p.yaml: ``cond_aug`` → 256,
-    ``polars_rad`` → 512, ``azimuths_rad`` → 512; [P1] ``add_angle_proj = Timesteps(2 ·
-    addition_time_embed_dim)``). Its config, weights and every block are the stock ones, so it loads a
-    [P1] ``unet/`` folder (``projection_class_embeddings_input_dim = 5 · addition_time_embed_dim``,
-    1280 at the real size) unchanged; the class name is the port's, which its ``config.json`` names.
+    diffusers' stock ``UNetSpatioTemporalConditionModel`` [D1] with :class:`SV3DCameraMixin` in front:
+    it changes **only** the additional embedding. The stock model embeds its ``added_time_ids``
+    ``(B, n)`` once per batch item, every id at the width ``addition_time_embed_dim``, and repeats the
+    sum over the frames; SV3D_p's vector is **per frame** and its angles are twice as wide ([S1]
+    sv3d_p.yaml: ``cond_aug`` → 256, ``polars_rad`` → 512, ``azimuths_rad`` → 512; [P1]
+    ``add_angle_proj = Timesteps(2 · addition_time_embed_dim)``). Its config, weights, forward and
+    every block are the stock ones, so it loads a [P1] ``unet/`` folder
+    (``projection_class_embeddings_input_dim = 5 · addition_time_embed_dim``, 1280 at the real size)
+    unchanged; the class name is the port's, which its ``config.json`` names.
     """
     global _UNET_CLASS
-    if _UNET_CLASS is not None:
-        return _UNET_CLASS
-    from diffusers import UNetSpatioTemporalConditionModel
-    from diffusers.models.embeddings import get_timestep_embedding
-    from diffusers.models.unets.unet_spatio_temporal_condition import (
-        UNetSpatioTemporalConditionOutput,
-    )
+    if _UNET_CLASS is None:
+        from diffusers import UNetSpatioTemporalConditionModel
 
-    class SV3DUNetSpatioTemporalConditionModel(UNetSpatioTemporalConditionModel):
-        """SV3D_p's video UNet: the stock spatio-temporal UNet with a per-frame camera vector.
-
-        ``forward(sample, timestep, encoder_hidden_states, added_time_ids)`` takes
-        ``added_time_ids`` of shape ``(B, F, 3)``: per frame ``[cond_aug, polar, azimuth]`` (radians,
-        :func:`camera_ids`). Everything else is the stock forward of the installed diffusers [D1]:
-        ``sample`` ``(B, F, C, H, W)``, ``encoder_hidden_states`` ``(B, 1, D)`` repeated per frame,
-        ``image_only_indicator`` zeros.
-        """
-
-        def camera_embedding(self, added_time_ids: torch.Tensor) -> torch.Tensor:
-            """The per-frame sinusoids ``[cond_aug d | polar 2d | azimuth 2d]``, ``(B·F, 5d)`` float32.
-
-            Each a ``[cos | sin]`` sinusoid of the raw value, frequencies ``exp(−ln 1e4 · i / half)``
-            (sgm ``timestep_embedding`` [S1] = diffusers ``Timesteps(…, flip_sin_to_cos=True,
-            downscale_freq_shift=0)``), ``d = addition_time_embed_dim``; rows in ``(b, f)`` order.
-
-            Raises:
-                ValueError: ``added_time_ids`` is not ``(B, F, 3)`` or the config is not SV3D_p's layout.
-            """
-            d = int(self.config.addition_time_embed_dim)
-            if int(self.config.projection_class_embeddings_input_dim) != 5 * d or d % 2:
-                raise ValueError(
-                    f"SV3D_p's UNet needs projection_class_embeddings_input_dim = 5 * addition_time_embed_dim with an "
-                    f"even addition_time_embed_dim (the [P1] layout: 1280 = 256 + 512 + 512), got "
-                    f"{self.config.projection_class_embeddings_input_dim} and {d}"
-                )
-            if added_time_ids.ndim != 3 or added_time_ids.shape[-1] != 3:
-                raise ValueError(f"added_time_ids must be (B, F, 3) [cond_aug, polar, azimuth], got {tuple(added_time_ids.shape)}")
-            ids = added_time_ids.reshape(-1, 3).float()
-            aug = self.add_time_proj(ids[:, 0])  # the stock Timesteps(d, True, 0)
-            polar = get_timestep_embedding(ids[:, 1], 2 * d, flip_sin_to_cos=True, downscale_freq_shift=0)
-            azimuth = get_timestep_embedding(ids[:, 2], 2 * d, flip_sin_to_cos=True, downscale_freq_shift=0)
-            return torch.cat([aug, polar, azimuth], dim=-1)
-
-        def frame_embedding(self, timestep: torch.Tensor | float, added_time_ids: torch.Tensor, sample: torch.Tensor) -> torch.Tensor:
-            """The embedding every block gets, ``(B·F, time_embed_dim)``, in ``(b, f)`` row order.
-
-            The time embedding of ``timestep`` (one per batch item, repeated over the ``F`` frames, as
-            stock) plus ``add_embedding`` (Linear → SiLU → Linear) of :meth:`camera_embedding`, per frame.
-            """
-            batch, frames = sample.shape[:2]
-            t = timestep if torch.is_tensor(timestep) else torch.tensor([float(timestep)], dtype=torch.float32)
-            t = t.reshape(-1).to(sample.device).expand(batch)
-            emb = self.time_embedding(self.time_proj(t).to(dtype=sample.dtype))
-            emb = emb.repeat_interleave(frames, dim=0, output_size=batch * frames)
-            if tuple(added_time_ids.shape[:2]) != (batch, frames):
-                raise ValueError(f"added_time_ids must be (B, F, 3) = ({batch}, {frames}, 3), got {tuple(added_time_ids.shape)}")
-            return emb + self.add_embedding(self.camera_embedding(added_time_ids.to(sample.device)).to(emb.dtype))
-
-        def forward(
-            self,
-            sample: torch.Tensor,
-            timestep: torch.Tensor | float,
-            encoder_hidden_states: torch.Tensor,
-            added_time_ids: torch.Tensor,
-            return_dict: bool = True,
-        ) -> Any:
-            """The stock forward [D1] with :meth:`frame_embedding` as the blocks' ``temb``.
-
-            Args:
-                sample: ``(B, F, in_channels, H, W)``.
-                timestep: ``c_noise`` (a 0-d or ``(1,)``/``(B,)`` tensor, or a float).
-                encoder_hidden_states: ``(B, 1, cross_attention_dim)``.
-                added_time_ids: ``(B, F, 3)`` per-frame ``[cond_aug, polar, azimuth]``.
-                return_dict: return a ``UNetSpatioTemporalConditionOutput`` (else a tuple).
-
-            Returns:
-                ``(B, F, out_channels, H, W)`` (in ``.sample``).
-            """
-            factor = 2 ** self.num_upsamplers
-            forward_upsample_size = any(s % factor != 0 for s in sample.shape[-2:])
-            upsample_size = None
-            batch, frames = sample.shape[:2]
-            emb = self.frame_embedding(timestep, added_time_ids, sample)  # the one change from stock
-            sample = sample.flatten(0, 1)
-            encoder_hidden_states = encoder_hidden_states.repeat_interleave(
-                frames, dim=0, output_size=encoder_hidden_states.shape[0] * frames
-            )
-            sample = self.conv_in(sample)
-            indicator = torch.zeros(batch, frames, dtype=sample.dtype, device=sample.device)
-            residuals = (sample,)
-            for block in self.down_blocks:
-                kw = {"encoder_hidden_states": encoder_hidden_states} if getattr(block, "has_cross_attention", False) else {}
-                sample, res = block(hidden_states=sample, temb=emb, image_only_indicator=indicator, **kw)
-                residuals += res
-            sample = self.mid_block(hidden_states=sample, temb=emb, encoder_hidden_states=encoder_hidden_states,
-                                    image_only_indicator=indicator)
-            for i, block in enumerate(self.up_blocks):
-                res = residuals[-len(block.resnets):]
-                residuals = residuals[: -len(block.resnets)]
-                if i < len(self.up_blocks) - 1 and forward_upsample_size:
-                    upsample_size = residuals[-1].shape[2:]
-                kw = {"encoder_hidden_states": encoder_hidden_states} if getattr(block, "has_cross_attention", False) else {}
-                sample = block(hidden_states=sample, temb=emb, res_hidden_states_tuple=res, upsample_size=upsample_size,
-                               image_only_indicator=indicator, **kw)
-            sample = self.conv_out(self.conv_act(self.conv_norm_out(sample)))
-            sample = sample.reshape(batch, frames, *sample.shape[1:])
-            if not return_dict:
-                return (sample,)
-            return UNetSpatioTemporalConditionOutput(sample=sample)
-
-    SV3DUNetSpatioTemporalConditionModel.__module__ = __name__
-    SV3DUNetSpatioTemporalConditionModel.__qualname__ = "SV3DUNetSpatioTemporalConditionModel"  # picklable via __getattr__
-    _UNET_CLASS = SV3DUNetSpatioTemporalConditionModel
+        _UNET_CLASS = type("SV3DUNetSpatioTemporalConditionModel", (SV3DCameraMixin, UNetSpatioTemporalConditionModel),
+                           {"__module__": __name__, "__doc__": _UNET_DOC})
     return _UNET_CLASS
 
 
@@ -247,41 +241,30 @@ def __getattr__(name: str) -> Any:
 
 
 # -- sampler pieces -----------------------------------------------------------------------------------
-def edm_sigmas(steps: int, sigma_min: float = SIGMA_MIN, sigma_max: float = SIGMA_MAX, rho: float = RHO) -> torch.Tensor:
-    """Karras/EDM noise levels of SV3D's sampler, ``(steps + 1,)`` float64, decreasing, the last 0.
+def edm_scheduler(steps: int | None = None) -> Any:
+    """SV3D's sampler: diffusers' ``EDMEulerScheduler`` with sgm's EDM settings [S1], set to ``steps`` when given.
 
-    ``σ_i = (σmax^(1/ρ) + i/(n−1) · (σmin^(1/ρ) − σmax^(1/ρ)))^ρ`` for ``i = 0 … n−1``, then a final 0
-    ([S1] ``EDMDiscretization(sigma_min=0.002, sigma_max=700, rho=7)`` with ``append_zero``).
+    ``sigma_data = 1`` with ``prediction_type="v_prediction"`` makes its preconditioning sgm's
+    ``VScalingWithEDMcNoise``: ``c_skip = 1/(σ²+1)``, ``c_out = −σ/√(σ²+1)``, ``c_in = 1/√(σ²+1)``
+    (``scale_model_input``) and the UNet's timestep ``c_noise = ¼ ln σ`` (``timesteps``); the denoised
+    latent is ``D(x, σ) = c_skip · x + c_out · F([c_in · x | concat], c_noise)``. Its Karras sigmas are
+    ``σ_i = (σmax^(1/ρ) + i/(n−1) · (σmin^(1/ρ) − σmax^(1/ρ)))^ρ``, ``i = 0 … n−1``, with σmax 700,
+    σmin 0.002, ρ 7, then a final 0 (sgm's ``EDMDiscretization`` with ``append_zero``), float32 like
+    sgm's; ``step`` with its default ``s_churn = 0`` is sgm's ``EulerEDMSampler`` step
+    ``x + (σ_next − σ) (x − D) / σ``; ``init_noise_sigma = √(1 + σmax²)``.
 
     Example:
-        >>> s = edm_sigmas(50)
-        >>> round(float(s[0]), 6), round(float(s[-2]), 6), float(s[-1]), len(s)
+        >>> s = edm_scheduler(50)
+        >>> round(float(s.sigmas[0]), 3), round(float(s.sigmas[-2]), 6), float(s.sigmas[-1]), len(s.sigmas)
         (700.0, 0.002, 0.0, 51)
     """
-    steps = check_positive_int(steps, "steps", integral_floats=False)
-    ramp = torch.linspace(0.0, 1.0, steps, dtype=torch.float64)
-    lo, hi = sigma_min ** (1.0 / rho), sigma_max ** (1.0 / rho)
-    sigmas = (hi + ramp * (lo - hi)) ** rho
-    return torch.cat([sigmas, sigmas.new_zeros(1)])
+    from diffusers import EDMEulerScheduler
 
-
-def edm_v_scalings(sigma: torch.Tensor | float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """SV3D's denoiser scalings at noise level ``σ``: ``(c_skip, c_out, c_in, c_noise)``.
-
-    ``c_skip = 1/(σ²+1)``, ``c_out = −σ/√(σ²+1)``, ``c_in = 1/√(σ²+1)``, ``c_noise = ¼ ln σ``
-    ([S1] ``VScalingWithEDMcNoise``, v-prediction); the denoised latent is
-    ``D(x, σ) = c_skip · x + c_out · F([c_in · x | concat], c_noise)``.
-
-    Example:
-        >>> [round(float(c), 6) for c in edm_v_scalings(1.0)]
-        [0.5, -0.707107, 0.707107, 0.0]
-    """
-    s = torch.as_tensor(sigma, dtype=torch.float64)
-    c_skip = 1.0 / (s ** 2 + 1.0)
-    c_out = -s / torch.sqrt(s ** 2 + 1.0)
-    c_in = 1.0 / torch.sqrt(s ** 2 + 1.0)
-    c_noise = 0.25 * torch.log(s)
-    return c_skip, c_out, c_in, c_noise
+    scheduler = EDMEulerScheduler(sigma_min=SIGMA_MIN, sigma_max=SIGMA_MAX, sigma_data=1.0, sigma_schedule="karras",
+                                  prediction_type="v_prediction", rho=RHO)
+    if steps is not None:
+        scheduler.set_timesteps(check_positive_int(steps, "steps", integral_floats=False))
+    return scheduler
 
 
 def triangle_guidance(frames: int = SV3D_FRAMES, max_scale: float = 2.5, min_scale: float = 1.0) -> torch.Tensor:
@@ -327,41 +310,25 @@ def camera_ids(elevation: Any, azimuth: Any, cond_aug: float = 1e-5) -> torch.Te
     return torch.stack([torch.full_like(el, float(cond_aug)), polar, rel], dim=-1)
 
 
-def _gaussian_kernel(size: int, sigma: float, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    x = torch.arange(size, dtype=dtype, device=device) - size // 2
-    k = torch.exp(-(x ** 2) / (2.0 * sigma ** 2))
-    return k / k.sum()
-
-
 def clip_input(x: torch.Tensor, size: int = 224) -> torch.Tensor:
     """sgm's OpenCLIP image preprocessing: ``[-1, 1]`` images → normalised ``(B, 3, size, size)``.
 
-    kornia's ``resize(…, interpolation="bicubic", align_corners=True, antialias=True)`` ([S1]
-    encoders/modules.py ``FrozenOpenCLIPImageEmbedder.preprocess``): a separable Gaussian blur of
-    ``σ = max((factor − 1)/2, 0.001)`` and odd size ``max(4σ, 3)`` (reflect padding), then bicubic with
-    ``align_corners=True``; no crop; then ``(x + 1)/2`` and the OpenAI CLIP mean/std.
+    The kornia calls of [S1] encoders/modules.py ``FrozenOpenCLIPImageEmbedder.preprocess``:
+    ``kornia.geometry.resize(x, (size, size), interpolation="bicubic", align_corners=True,
+    antialias=True)`` (when the image shrinks, a Gaussian blur of ``σ = max((factor − 1)/2, 0.001)``
+    per axis first), ``(x + 1)/2``, then ``kornia.enhance.normalize`` with the OpenAI CLIP mean/std;
+    no crop.
 
     Args:
         x: ``(B, 3, H, W)`` in ``[-1, 1]``.
         size: the CLIP input side (224 for ViT-H/14).
     """
-    h, w = x.shape[-2:]
-    out = x
-    for axis, n in ((-2, h), (-1, w)):
-        sigma = max((n / size - 1.0) / 2.0, 0.001)
-        k = int(max(4.0 * sigma, 3.0))
-        k += (k + 1) % 2
-        kernel = _gaussian_kernel(k, sigma, x.dtype, x.device)
-        c = out.shape[1]
-        if axis == -2:
-            out = F.conv2d(F.pad(out, (0, 0, k // 2, k // 2), mode="reflect"), kernel.view(1, 1, k, 1).expand(c, 1, k, 1), groups=c)
-        else:
-            out = F.conv2d(F.pad(out, (k // 2, k // 2, 0, 0), mode="reflect"), kernel.view(1, 1, 1, k).expand(c, 1, 1, k), groups=c)
-    out = F.interpolate(out, size=(size, size), mode="bicubic", align_corners=True)
-    out = (out + 1.0) / 2.0
-    mean = torch.tensor(CLIP_MEAN, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    std = torch.tensor(CLIP_STD, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    return (out - mean) / std
+    import kornia
+
+    out = kornia.geometry.resize(x, (size, size), interpolation="bicubic", align_corners=True, antialias=True)
+    mean = torch.tensor(CLIP_MEAN, dtype=x.dtype, device=x.device)
+    std = torch.tensor(CLIP_STD, dtype=x.dtype, device=x.device)
+    return kornia.enhance.normalize((out + 1.0) / 2.0, mean, std)
 
 
 # -- tiny random components ---------------------------------------------------------------------------
@@ -503,8 +470,9 @@ class SV3DGenerator(Generator):
         a stock ``UNetSpatioTemporalConditionModel`` config with projection 1280 = 5 × 256), ``vae/``
         (``AutoencoderKL``) and ``image_encoder/`` (``CLIPVisionModelWithProjection``), each with its
         weights; ``feature_extractor/``, ``scheduler/`` and ``model_index.json`` may be there and are
-        not needed (gen2sm has its own preprocessing and sampler). Convert ``sv3d_p.safetensors`` with
-        chenguolin/sv3d-diffusers' ``convert/convert_sv3d.py`` (or use that repository's Hub copy).
+        not needed (the preprocessing is :func:`clip_input`, the sampler :func:`edm_scheduler`).
+        Convert ``sv3d_p.safetensors`` with chenguolin/sv3d-diffusers' ``convert/convert_sv3d.py`` (or
+        use that repository's Hub copy).
 
         Args:
             path: the folder.
@@ -628,27 +596,27 @@ class SV3DGenerator(Generator):
         concat = self.vae.encode(noisy).latent_dist.mode()
         return {"crossattn": crossattn, "concat": concat}
 
-    def denoise(self, x: torch.Tensor, sigma: float, cond: dict[str, torch.Tensor], ids: torch.Tensor,
-                scale: torch.Tensor) -> torch.Tensor:
-        """The guided denoised latent ``D(x, σ)``, ``(F, 4, h, w)`` float32 ([S1] denoiser + guider).
+    def guided_prediction(self, x_in: torch.Tensor, t: torch.Tensor, cond: dict[str, torch.Tensor], ids: torch.Tensor,
+                          scale: torch.Tensor) -> torch.Tensor:
+        """The guided v-prediction ``F_u + scale_f (F_c − F_u)``, ``(F, 4, h, w)`` float32 ([S1] guider).
 
-        One UNet call on the batch ``[uncond, cond]``: the uncond row has zero ``crossattn`` and
-        ``concat`` and the **same** vector ``ids`` ``(F, 3)``; ``D = c_skip x + c_out F``; the guided
-        value ``D_u + scale_f (D_c − D_u)`` per frame (``scale`` ``(F,)``).
+        One UNet call on the batch ``[uncond, cond]`` at the scaled input ``x_in = c_in · x`` and the
+        timestep ``t = c_noise`` (:func:`edm_scheduler`): the uncond row has zero ``crossattn`` and
+        ``concat`` and the **same** vector ``ids`` ``(F, 3)``; per frame ``f`` the scale ``scale[f]``.
+        sgm guides the denoised latents, ``D_u + s (D_c − D_u)``; as ``D = c_skip x + c_out F`` with the
+        same ``c_skip x`` and ``c_out`` in both rows, that is the ``D`` of this guided ``F``, which the
+        scheduler's ``step`` computes.
         """
         dev, dt = self.device, self.dtype
-        frames = x.shape[0]
-        c_skip, c_out, c_in, c_noise = (float(c) for c in edm_v_scalings(sigma))
-        concat = cond["concat"].expand(frames, -1, -1, -1)
-        noisy = (c_in * x).to(device=dev, dtype=dt)
+        concat = cond["concat"].expand(x_in.shape[0], -1, -1, -1)
+        noisy = x_in.to(device=dev, dtype=dt)
         sample = torch.stack([torch.cat([noisy, torch.zeros_like(concat)], dim=1), torch.cat([noisy, concat], dim=1)])
         context = torch.cat([torch.zeros_like(cond["crossattn"]), cond["crossattn"]])
         vector = ids.to(device=dev, dtype=torch.float32)[None].expand(2, -1, -1)
-        t = torch.tensor([c_noise], dtype=torch.float32, device=dev)
+        t = torch.as_tensor(t, dtype=torch.float32).reshape(1).to(dev)
         out = self.unet(sample, t, encoder_hidden_states=context, added_time_ids=vector).sample.float()
-        den = c_skip * x.to(out.device)[None] + c_out * out
         s = scale.to(device=out.device, dtype=torch.float32).view(-1, 1, 1, 1)
-        return den[0] + s * (den[1] - den[0])
+        return out[0] + s * (out[1] - out[0])
 
     @torch.no_grad()
     def sample(self, image: torch.Tensor, elevation: Any, azimuth: Any, progress: bool = False) -> torch.Tensor:
@@ -671,14 +639,13 @@ class SV3DGenerator(Generator):
         ids = camera_ids(elevation, azimuth, self.cond_aug)
         frames = ids.shape[0]
         scale = triangle_guidance(frames, self.guidance_max, self.guidance_min)
-        sigmas = edm_sigmas(self.steps)
+        scheduler = edm_scheduler(self.steps)
         latent = int(self.unet.config.sample_size)
         shape = (frames, int(self.unet.config.out_channels), latent, latent)
-        x = (torch.randn(shape, generator=g, dtype=torch.float32) * math.sqrt(1.0 + float(sigmas[0]) ** 2)).to(self.device)
-        for i in tqdm(range(self.steps), disable=not progress, desc="SV3D", leave=False):
-            s, s_next = float(sigmas[i]), float(sigmas[i + 1])
-            den = self.denoise(x, s, cond, ids, scale)
-            x = x + (s_next - s) * (x - den) / s  # Euler, churn 0 [S1] EulerEDMSampler
+        x = (torch.randn(shape, generator=g, dtype=torch.float32) * float(scheduler.init_noise_sigma)).to(self.device)
+        for t in tqdm(scheduler.timesteps, disable=not progress, desc="SV3D", leave=False):
+            v = self.guided_prediction(scheduler.scale_model_input(x, t), t, cond, ids, scale)
+            x = scheduler.step(v, t, x, generator=g).prev_sample  # Euler, churn 0 [S1] EulerEDMSampler
         out = []
         for k in range(0, frames, self.decode_chunk):
             z = (x[k:k + self.decode_chunk] / LATENT_SCALE).to(device=self.device, dtype=self.dtype)

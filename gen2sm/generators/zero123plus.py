@@ -3,10 +3,11 @@ r"""``generator=zero123plus``: Zero123++ (v1.1, v1.2) — six views of the refer
 gen2sm runs Zero123++ with its **own** pipeline over diffusers' and transformers' stock components
 (the published pipeline is a ``custom_pipeline`` that cannot be imported from a local folder):
 ``UNet2DConditionModel`` with a reference-attention processor of gen2sm's (:class:`ReferenceAttnProcessor`),
-``AutoencoderKL``, ``CLIPTextModel`` + ``CLIPTokenizer``, ``CLIPVisionModelWithProjection`` and
-``EulerAncestralDiscreteScheduler``. Sources: [Z1] SUDO-AI-3D/zero123plus @7d0315c (README,
-``diffusers-support/pipeline.py``, ``gradio_app.py``; ``#N`` is its issue SUDO-AI-3D/zero123plus#N),
-[Z2]/[Z3] the v1.1/v1.2 Hub folders, [Z5] TencentARC/InstantMesh's Zero123++ training code.
+``AutoencoderKL``, ``CLIPTextModel`` + ``CLIPTokenizer``, ``CLIPVisionModelWithProjection``, the PIL
+``CLIPImageProcessor`` (:func:`clip_image_processor`) and ``EulerAncestralDiscreteScheduler``.
+Sources: [Z1] SUDO-AI-3D/zero123plus @7d0315c (README, ``diffusers-support/pipeline.py``,
+``gradio_app.py``; ``#N`` is its issue SUDO-AI-3D/zero123plus#N), [Z2]/[Z3] the v1.1/v1.2 Hub
+folders, [Z5] TencentARC/InstantMesh's Zero123++ training code.
 
 Conventions (each pinned by a known-answer test in ``tests/generators/test_zero123plus.py``):
 
@@ -76,6 +77,7 @@ import numpy as np
 import torch
 
 from gen2sm._checks import check_elevation, check_positive_int
+from gen2sm.backbones.zero123_io import CLIP_MEAN, CLIP_STD  # fe_clip's ([Z2]/[Z3] preprocessor config)
 from gen2sm.generators.base import (
     Generator,
     GeneratorOutput,
@@ -93,6 +95,7 @@ __all__ = [
     "ReferenceState",
     "Zero123PlusGenerator",
     "Zero123PlusPipeline",
+    "clip_image_processor",
     "composite_on_grey",
     "install_reference_attention",
     "ramp_conditioning",
@@ -120,14 +123,11 @@ LICENSE = "CC-BY-NC-4.0 (weights, zero123plus README; the v1.1 Hub card says ope
 #: the folder's components in the published diffusers layout ([Z2], [Z3])
 COMPONENTS = ("unet", "vae", "text_encoder", "tokenizer", "vision_encoder", "feature_extractor_clip",
               "feature_extractor_vae", "scheduler")
-#: OpenAI CLIP mean/std (fe_clip, [Z2]/[Z3] preprocessor config)
-_CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
-_CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 #: the published preprocessor configs (CLIPImageProcessor keys; resample 2 = bilinear, 3 = bicubic)
 FE_VAE_CONFIG = {"size": {"shortest_edge": 512}, "crop_size": {"height": 512, "width": 512}, "resample": 2,
                  "image_mean": [FE_VAE_MEAN] * 3, "image_std": [FE_VAE_STD] * 3}
 FE_CLIP_CONFIG = {"size": {"shortest_edge": 224}, "crop_size": {"height": 224, "width": 224}, "resample": 3,
-                  "image_mean": list(_CLIP_MEAN), "image_std": list(_CLIP_STD)}
+                  "image_mean": list(CLIP_MEAN), "image_std": list(CLIP_STD)}
 #: the first two ramping coefficients of each published version ([Z2], [Z3]), to recognise a folder
 _RAMP_STARTS = {"v1.1": (0.0, 0.2060), "v1.2": (0.00302, 0.2205)}
 _HOW_TO_GET = ("download it with `huggingface-cli download sudo-ai/zero123plus-{v} --local-dir DIR` "
@@ -316,17 +316,26 @@ def _image_input(config: Mapping[str, Any] | None, default: Mapping[str, Any]) -
             "mean": tuple(float(v) for v in cfg["image_mean"]), "std": tuple(float(v) for v in cfg["image_std"])}
 
 
-def _preprocess(image8: np.ndarray, spec: Mapping[str, Any]) -> torch.Tensor:
-    """CLIPImageProcessor's path for a square RGB image: PIL resize to ``size`` with ``resample``, centre
-    crop ``crop``, ``/ 255``, ``(x − mean) / std``; ``(1, 3, crop, crop)`` float32."""
-    from PIL import Image
+def clip_image_processor(spec: Mapping[str, Any]) -> Any:
+    """transformers' PIL ``CLIPImageProcessor`` for a spec of :func:`_image_input`, as [Z1] calls its feature extractors.
 
-    pil = Image.fromarray(image8).resize((spec["size"], spec["size"]), Image.Resampling(spec["resample"]))
-    a = np.asarray(pil, dtype=np.float32) / np.float32(255.0)
-    o = (spec["size"] - spec["crop"]) // 2
-    a = a[o:o + spec["crop"], o:o + spec["crop"]]
-    a = (a - np.asarray(spec["mean"], dtype=np.float32)) / np.asarray(spec["std"], dtype=np.float32)
-    return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))[None]
+    ``CLIPImageProcessorPil`` where transformers has it (5.x, whose ``CLIPImageProcessor`` resizes
+    with torchvision instead), else ``CLIPImageProcessor`` (4.x, PIL): resize the shortest edge to
+    ``size`` with PIL ``resample``, centre crop ``crop``, ``/ 255``, ``(x − mean) / std``, every step
+    on (the published configs turn all of them on).
+    """
+    import transformers
+
+    cls = getattr(transformers, "CLIPImageProcessorPil", None) or transformers.CLIPImageProcessor
+    return cls(do_resize=True, size={"shortest_edge": spec["size"]}, resample=spec["resample"], do_center_crop=True,
+               crop_size={"height": spec["crop"], "width": spec["crop"]}, do_rescale=True, rescale_factor=1.0 / 255.0,
+               do_normalize=True, image_mean=list(spec["mean"]), image_std=list(spec["std"]), do_convert_rgb=True)
+
+
+def _preprocess(image8: np.ndarray, processor: Any) -> torch.Tensor:
+    """``processor`` (:func:`clip_image_processor`) on an ``(S, S, 3)`` uint8 image: ``(1, 3, crop, crop)`` float32."""
+    pixels = processor(images=image8, return_tensors="pt", input_data_format="channels_last").pixel_values
+    return pixels.float()
 
 
 def _refill(image: np.ndarray, mask: np.ndarray, fill: float, grey: int = GREY) -> np.ndarray:
@@ -373,6 +382,7 @@ class Zero123PlusPipeline:
         self.ramp = torch.as_tensor(ramping_coefficients, dtype=torch.float32).reshape(-1).clone()
         self.fe_vae = _image_input(feature_extractor_vae, FE_VAE_CONFIG)
         self.fe_clip = _image_input(feature_extractor_clip, FE_CLIP_CONFIG)
+        self.processors = (clip_image_processor(self.fe_vae), clip_image_processor(self.fe_clip))
         self._check()
         for m in (unet, vae, text_encoder, vision_encoder):
             m.requires_grad_(False)
@@ -414,7 +424,7 @@ class Zero123PlusPipeline:
     # -- conditioning ------------------------------------------------------------------------------
     def preprocess(self, image8: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """fe_vae and fe_clip inputs of a square ``(S, S, 3)`` uint8 image: ``(1, 3, Sv, Sv)``, ``(1, 3, Sc, Sc)`` float32, CPU."""
-        return _preprocess(image8, self.fe_vae), _preprocess(image8, self.fe_clip)
+        return _preprocess(image8, self.processors[0]), _preprocess(image8, self.processors[1])
 
     @torch.no_grad()
     def encode_condition(self, pixels: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

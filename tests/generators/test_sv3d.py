@@ -21,8 +21,7 @@ from gen2sm.generators.sv3d import (
     camera_ids,
     check_components,
     clip_input,
-    edm_sigmas,
-    edm_v_scalings,
+    edm_scheduler,
     random_components,
     sv3d_unet_class,
     triangle_guidance,
@@ -184,37 +183,122 @@ def test_forward_equals_the_stock_forward_when_the_vector_is_the_same(gen):
     assert torch.allclose(ours, theirs, atol=1e-5)
 
 
+def _reference_forward(unet, sample, timestep, context, ids):
+    """Reference: the stock spatio-temporal forward written out with the per-frame embedding as every block's temb."""
+    batch, frames = sample.shape[:2]
+    emb = unet.frame_embedding(timestep, ids, sample)
+    context = context.repeat_interleave(frames, dim=0)
+    h = unet.conv_in(sample.flatten(0, 1))
+    indicator = torch.zeros(batch, frames, dtype=h.dtype)
+    res = (h,)
+    for block in unet.down_blocks:
+        kw = {"encoder_hidden_states": context} if getattr(block, "has_cross_attention", False) else {}
+        h, r = block(hidden_states=h, temb=emb, image_only_indicator=indicator, **kw)
+        res += r
+    h = unet.mid_block(hidden_states=h, temb=emb, encoder_hidden_states=context, image_only_indicator=indicator)
+    for block in unet.up_blocks:
+        r, res = res[-len(block.resnets):], res[:-len(block.resnets)]
+        kw = {"encoder_hidden_states": context} if getattr(block, "has_cross_attention", False) else {}
+        h = block(hidden_states=h, temb=emb, res_hidden_states_tuple=r, image_only_indicator=indicator, **kw)
+    h = unet.conv_out(unet.conv_act(unet.conv_norm_out(h)))
+    return h.reshape(batch, frames, *h.shape[1:])
+
+
+def test_forward_equals_the_written_out_forward_and_leaves_no_hooks(gen):
+    """The stock forward with the per-frame temb swapped in = the forward written out with it (fp32, atol 1e-6)."""
+    unet = gen.unet
+    sample, context = _inputs(unet, batch=2)
+    ids = torch.stack([camera_ids(*sv3d_orbit(10.0)), camera_ids(*sv3d_orbit(-5.0))]).float()
+    blocks = [*unet.down_blocks, unet.mid_block, *unet.up_blocks]
+    with torch.no_grad():
+        for t in (torch.tensor([0.7]), torch.tensor(0.7), 0.7):
+            ours = unet(sample, t, encoder_hidden_states=context, added_time_ids=ids).sample
+            ref = _reference_forward(unet, sample, t, context, ids)
+            assert ours.shape == (2, 21, 4, 8, 8) and (ours - ref).abs().max().item() <= 1e-6
+            assert not any(b._forward_pre_hooks for b in blocks)  # the swap lasts one call
+        out = unet(sample, 0.7, encoder_hidden_states=context, added_time_ids=ids, return_dict=False)
+        assert isinstance(out, tuple) and torch.equal(out[0], ours)
+        with pytest.raises(ValueError, match="added_time_ids"):
+            unet(sample, 0.7, encoder_hidden_states=context, added_time_ids=ids[:, :5])
+    assert not any(b._forward_pre_hooks for b in blocks)
+
+
+def test_forward_refuses_a_stock_forward_it_does_not_fit(gen, monkeypatch):
+    """A stock forward that passes a block its temb positionally, or skips a block, is refused, not silently wrong."""
+    from diffusers import UNetSpatioTemporalConditionModel
+
+    unet = gen.unet
+    sample, context = _inputs(unet)
+    ids = camera_ids(*sv3d_orbit(10.0)).float()[None]
+    blocks = [*unet.down_blocks, unet.mid_block, *unet.up_blocks]
+
+    def positional(self, sample, timestep, encoder_hidden_states, added_time_ids, return_dict=True):
+        return self.down_blocks[1](sample.flatten(0, 1), None)
+
+    def skipping(self, sample, timestep, encoder_hidden_states, added_time_ids, return_dict=True):
+        return (sample,)
+
+    for fake, match in ((positional, "was not given temb"), (skipping, "blocks got the per-frame embedding")):
+        monkeypatch.setattr(UNetSpatioTemporalConditionModel, "forward", fake)
+        with pytest.raises(RuntimeError, match=match), torch.no_grad():
+            unet(sample, 0.7, encoder_hidden_states=context, added_time_ids=ids)
+        assert not any(b._forward_pre_hooks for b in blocks)
+
+
 # -- sampler ---------------------------------------------------------------------------------------
-def test_edm_v_scalings_known_answers():
-    c_skip, c_out, c_in, c_noise = edm_v_scalings(1.0)
-    assert (c_skip.item(), c_out.item(), c_in.item(), c_noise.item()) == pytest.approx((0.5, -1 / math.sqrt(2), 1 / math.sqrt(2), 0.0))
-    c_skip, c_out, c_in, c_noise = edm_v_scalings(700.0)
-    assert c_skip.item() == pytest.approx(1 / (700.0 ** 2 + 1)) and c_in.item() == pytest.approx(1 / math.sqrt(700.0 ** 2 + 1))
-    assert c_out.item() == pytest.approx(-700.0 / math.sqrt(700.0 ** 2 + 1)) and c_noise.item() == pytest.approx(0.25 * math.log(700.0))
+def _edm_sigmas(steps, sigma_min=0.002, sigma_max=700.0, rho=7.0):
+    """Reference: sgm's EDMDiscretization with append_zero, in float64."""
+    ramp = torch.linspace(0.0, 1.0, steps, dtype=torch.float64)
+    lo, hi = sigma_min ** (1 / rho), sigma_max ** (1 / rho)
+    return torch.cat([(hi + ramp * (lo - hi)) ** rho, torch.zeros(1, dtype=torch.float64)])
+
+
+def _edm_v_scalings(sigma):
+    """Reference: sgm's VScalingWithEDMcNoise, ``(c_skip, c_out, c_in, c_noise)`` in float64."""
+    s = torch.as_tensor(sigma, dtype=torch.float64)
+    return 1.0 / (s ** 2 + 1.0), -s / torch.sqrt(s ** 2 + 1.0), 1.0 / torch.sqrt(s ** 2 + 1.0), 0.25 * torch.log(s)
+
+
+def test_scheduler_preconditioning_is_sgms_v_scaling():
+    """EDMEulerScheduler with sigma_data 1, v-prediction: sgm's c_skip, c_out, c_in and c_noise (float32, rtol 1e-6)."""
+    sched = edm_scheduler()
+    assert _edm_v_scalings(1.0)[1].item() == pytest.approx(-1 / math.sqrt(2))
+    x, f = torch.randn(7, dtype=torch.float64), torch.randn(7, dtype=torch.float64)
+    for sigma in (0.002, 0.5, 1.0, 3.0, 700.0):
+        c_skip, c_out, c_in, c_noise = _edm_v_scalings(sigma)
+        s32 = torch.tensor(sigma, dtype=torch.float32)
+        assert torch.allclose(sched.precondition_outputs(x.float(), f.float(), s32).double(), c_skip * x + c_out * f,
+                              rtol=1e-6, atol=1e-6)
+        assert torch.allclose(sched.precondition_inputs(x.float(), s32).double(), c_in * x, rtol=1e-6)
+        assert sched.precondition_noise(s32).double().item() == pytest.approx(c_noise.item(), rel=1e-6, abs=1e-7)
     # v-prediction: with F = the true v of the VP-normalised input, D(x, sigma) is exactly x0
     g = torch.Generator().manual_seed(0)
     x0, eps = torch.randn(5, generator=g, dtype=torch.float64), torch.randn(5, generator=g, dtype=torch.float64)
     for sigma in (0.002, 0.5, 3.0, 700.0):
-        c_skip, c_out, c_in, _ = edm_v_scalings(sigma)
+        c_skip, c_out, c_in, _ = _edm_v_scalings(sigma)
         alpha, s = 1 / math.sqrt(1 + sigma ** 2), sigma / math.sqrt(1 + sigma ** 2)
         v = alpha * eps - s * x0
-        x = x0 + sigma * eps
-        assert torch.allclose(c_skip * x + c_out * v, x0, atol=1e-9)
+        assert torch.allclose(c_skip * (x0 + sigma * eps) + c_out * v, x0, atol=1e-9)
 
 
-def test_edm_sigma_schedule():
-    s = edm_sigmas(50)
-    assert s.shape == (51,) and s[0].item() == pytest.approx(700.0) and s[-2].item() == pytest.approx(0.002) and s[-1].item() == 0.0
-    assert bool((s[1:] < s[:-1]).all())
+def test_scheduler_sigmas_are_sgms_karras_schedule():
+    """The scheduler's sigmas and timesteps: sgm's EDM discretisation and c_noise (float32: rtol 1e-6 of float64)."""
+    for steps in (1, 2, 25, 50):
+        sched = edm_scheduler(steps)
+        ref = _edm_sigmas(steps)
+        assert sched.sigmas.shape == (steps + 1,) and sched.sigmas[-1].item() == 0.0
+        assert torch.allclose(sched.sigmas.double(), ref, rtol=1e-6, atol=0.0)
+        assert torch.allclose(sched.timesteps.double(), _edm_v_scalings(ref[:-1])[3], rtol=1e-6, atol=1e-6)
+        assert float(sched.init_noise_sigma) == math.sqrt(1 + 700.0 ** 2)
+    s = _edm_sigmas(50)
     roots = s[:-1] ** (1 / 7)
     steps = roots[1:] - roots[:-1]
     assert torch.allclose(steps, steps[:1].expand_as(steps), atol=1e-12)  # rho-7 spacing: sigma^(1/7) linear
-    assert torch.allclose(roots[[0, -1]], torch.tensor([700.0 ** (1 / 7), 0.002 ** (1 / 7)], dtype=torch.float64))
-    assert edm_sigmas(1).tolist() == pytest.approx([700.0, 0.0])
+    assert bool((s[1:] < s[:-1]).all()) and s[0].item() == pytest.approx(700.0) and s[-2].item() == pytest.approx(0.002)
 
 
 def test_sigmas_agree_with_diffusers_svd_scheduler():
-    """[D1][D2]: EulerDiscreteScheduler with SVD's config has the same Karras sigmas, t = c_noise and init noise."""
+    """[D1]: EulerDiscreteScheduler with SVD's config has the same Karras sigmas, t = c_noise and init noise."""
     from diffusers import EulerDiscreteScheduler
 
     sched = EulerDiscreteScheduler(
@@ -223,10 +307,28 @@ def test_sigmas_agree_with_diffusers_svd_scheduler():
         timestep_type="continuous", steps_offset=1,
     )
     sched.set_timesteps(25)
-    ours = edm_sigmas(25)
-    assert torch.allclose(sched.sigmas.double(), ours, rtol=1e-5)
-    assert torch.allclose(sched.timesteps.double(), edm_v_scalings(ours[:-1])[3], atol=1e-5)
-    assert float(sched.init_noise_sigma) == pytest.approx(math.sqrt(1 + 700.0 ** 2), rel=1e-6)
+    ours = edm_scheduler(25)
+    assert torch.allclose(sched.sigmas.double(), ours.sigmas.double(), rtol=1e-5)
+    assert torch.allclose(sched.timesteps.double(), ours.timesteps.double(), atol=1e-5)
+    assert float(sched.init_noise_sigma) == pytest.approx(float(ours.init_noise_sigma), rel=1e-6)
+
+
+def test_scheduler_step_is_sgms_euler_step():
+    """step(F, t, x) = x + (sigma_next - sigma) (x - D) / sigma, D = c_skip x + c_out F (churn 0): float32 rounding of x."""
+    sched = edm_scheduler(4)
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(3, 4, 8, 8, generator=g) * float(sched.init_noise_sigma)
+    sigmas = _edm_sigmas(4)
+    for i, t in enumerate(sched.timesteps):
+        f = torch.randn(3, 4, 8, 8, generator=g)
+        c_skip, c_out, _, _ = _edm_v_scalings(sigmas[i])
+        den = c_skip * x.double() + c_out * f.double()
+        ref = x.double() + (sigmas[i + 1] - sigmas[i]) * (x.double() - den) / sigmas[i]
+        sched.scale_model_input(x, t)
+        tol = 8 * torch.finfo(torch.float32).eps * float(x.abs().max())  # a few ulps of |x| (about 2000 at sigma 700)
+        x = sched.step(f, t, x).prev_sample
+        assert (x.double() - ref).abs().max().item() <= tol, i
+    assert x.dtype == torch.float32
 
 
 def test_triangle_guidance_values():
@@ -237,11 +339,13 @@ def test_triangle_guidance_values():
     assert bool((g >= 1.0).all() and (g <= 2.5).all())
 
 
-def test_guided_denoiser_combines_per_frame(gen, monkeypatch):
-    """D = c_skip x + c_out F per row, then D_u + scale_f (D_c - D_u): here F_u = 0, F_c = 1."""
+def test_guided_prediction_combines_per_frame(gen, monkeypatch):
+    """F_u + scale_f (F_c - F_u) per frame: here F_u = 0, F_c = 1; the input is passed as it is (already c_in x)."""
     frames = 21
+    seen = []
 
     def fake(sample, t, encoder_hidden_states, added_time_ids):
+        seen.append((sample.clone(), t.clone()))
         out = torch.zeros(2, frames, 4, *sample.shape[-2:])
         out[1] = 1.0
         return types.SimpleNamespace(sample=out)
@@ -250,9 +354,50 @@ def test_guided_denoiser_combines_per_frame(gen, monkeypatch):
     x = torch.randn(frames, 4, 8, 8)
     cond = {"crossattn": torch.ones(1, 1, 32), "concat": torch.ones(1, 4, 8, 8)}
     scale = triangle_guidance()
-    den = gen.denoise(x, 2.0, cond, camera_ids(*sv3d_orbit(0.0)), scale)
-    c_skip, c_out, _, _ = (float(c) for c in edm_v_scalings(2.0))
-    assert torch.allclose(den, c_skip * x + c_out * scale.float().view(-1, 1, 1, 1), atol=1e-6)
+    v = gen.guided_prediction(x, torch.tensor(0.3), cond, camera_ids(*sv3d_orbit(0.0)), scale)
+    assert torch.allclose(v, scale.float().view(-1, 1, 1, 1).expand_as(v), atol=1e-6)
+    assert torch.equal(seen[0][0][1, :, :4], x) and seen[0][1].shape == (1,) and seen[0][1].item() == pytest.approx(0.3)
+    # guiding F is guiding D = c_skip x + c_out F: the same c_skip x and c_out in both rows
+    c_skip, c_out, _, _ = (float(c) for c in _edm_v_scalings(2.0))
+    f_u, f_c, s_f = torch.randn(5), torch.randn(5), 2.5
+    d_u, d_c = c_skip * x.flatten()[:5] + c_out * f_u, c_skip * x.flatten()[:5] + c_out * f_c
+    assert torch.allclose(d_u + s_f * (d_c - d_u), c_skip * x.flatten()[:5] + c_out * (f_u + s_f * (f_c - f_u)), atol=1e-6)
+
+
+def _reference_sample(gen, image, el, az):
+    """Reference: SV3D's sampler written out (float64 sigmas and scalings, D guided, Euler), as sgm runs it."""
+    g = torch.Generator().manual_seed(gen.seed)
+    x_in = gen.model_input(image)
+    cond = gen.condition(x_in, g)
+    ids = camera_ids(el, az, gen.cond_aug)
+    scale = triangle_guidance(21, gen.guidance_max, gen.guidance_min).float().view(-1, 1, 1, 1)
+    sigmas = _edm_sigmas(gen.steps)
+    x = torch.randn(21, 4, 8, 8, generator=g) * math.sqrt(1.0 + float(sigmas[0]) ** 2)
+    concat = cond["concat"].expand(21, -1, -1, -1)
+    context = torch.cat([torch.zeros_like(cond["crossattn"]), cond["crossattn"]])
+    for i in range(gen.steps):
+        s, s_next = float(sigmas[i]), float(sigmas[i + 1])
+        c_skip, c_out, c_in, c_noise = (float(c) for c in _edm_v_scalings(s))
+        sample = torch.stack([torch.cat([c_in * x, torch.zeros_like(concat)], 1), torch.cat([c_in * x, concat], 1)])
+        with torch.no_grad():
+            out = gen.unet(sample, torch.tensor([c_noise]), encoder_hidden_states=context,
+                           added_time_ids=ids.float()[None].expand(2, -1, -1)).sample
+        den = c_skip * x[None] + c_out * out
+        den = den[0] + scale * (den[1] - den[0])
+        x = x + (s_next - s) * (x - den) / s
+    with torch.no_grad():
+        return ((gen.vae.decode(x / LATENT_SCALE).sample + 1.0) / 2.0).clamp(0.0, 1.0)
+
+
+@pytest.mark.parametrize("steps,atol", [(2, 1e-3), (4, 1e-4)])
+def test_sampler_equals_the_reference_sampler(gen, view, steps, atol):
+    """The scheduler-driven sampler = the written-out one, to float32 rounding of the sigma-700 latent (|x| ~ 2000:
+    its ulp, 1.2e-4, reaches the frames through the one Euler step to sigma 0.002 when steps = 2)."""
+    other = SV3DGenerator(gen.unet, gen.vae, gen.image_encoder, steps=steps, seed=3)
+    el, az = sv3d_orbit(15.0)
+    got, ref = other.sample(view.image, el, az), _reference_sample(other, view.image, el, az)
+    assert got.shape == ref.shape == (21, 3, 32, 32)
+    assert (got - ref).abs().max().item() < atol
 
 
 # -- conditioning ----------------------------------------------------------------------------------
@@ -277,6 +422,46 @@ def test_concat_is_the_unscaled_vae_mode_and_clip_sees_the_clean_image(view):
     assert not torch.allclose(cond["concat"], expected * LATENT_SCALE, atol=1e-3)
     assert len(seen) == 1 and torch.allclose(seen[0], clip_input(x, 224))  # CLIP: the clean image
     assert torch.allclose(cond["crossattn"], embeds[:, None], atol=1e-6) and cond["crossattn"].shape == (1, 1, 32)
+
+
+def _reference_clip_input(x, size):
+    """Reference: kornia's antialiased bicubic resize written out (separable Gaussian, reflect padding), then CLIP's mean/std."""
+    out = x
+    for axis, n in ((-2, x.shape[-2]), (-1, x.shape[-1])):
+        sigma = max((n / size - 1.0) / 2.0, 0.001)
+        k = int(max(4.0 * sigma, 3.0))
+        k += (k + 1) % 2
+        taps = torch.arange(k, dtype=x.dtype) - k // 2
+        kernel = torch.exp(-(taps ** 2) / (2.0 * sigma ** 2))
+        kernel = kernel / kernel.sum()
+        shape, pad = ((k, 1), (0, 0, k // 2, k // 2)) if axis == -2 else ((1, k), (k // 2, k // 2, 0, 0))
+        out = torch.nn.functional.conv2d(torch.nn.functional.pad(out, pad, mode="reflect"),
+                                         kernel.view(1, 1, *shape).expand(3, 1, *shape), groups=3)
+    out = torch.nn.functional.interpolate(out, size=(size, size), mode="bicubic", align_corners=True)
+    mean = torch.tensor([0.48145466, 0.4578275, 0.40821073]).view(1, 3, 1, 1)
+    std = torch.tensor([0.26862954, 0.26130258, 0.27577711]).view(1, 3, 1, 1)
+    return ((out + 1.0) / 2.0 - mean) / std
+
+
+@pytest.mark.parametrize("side,size", [(576, 224), (300, 224), (64, 224), (576, 64), (45, 32)])
+def test_clip_input_equals_the_written_out_resize(side, size):
+    """kornia's resize(antialias=True) = the blur + bicubic written out (fp32, atol 2e-6; upscaling: bit-equal)."""
+    x = torch.rand(2, 3, side, side, generator=torch.Generator().manual_seed(side)) * 2 - 1
+    out, ref = clip_input(x, size), _reference_clip_input(x, size)
+    assert out.shape == ref.shape == (2, 3, size, size)
+    assert (out - ref).abs().max().item() <= 2e-6
+    if side <= size:
+        assert torch.equal(out, ref)
+
+
+def test_clip_constants_are_defined_once():
+    from transformers.image_utils import OPENAI_CLIP_MEAN, OPENAI_CLIP_STD
+
+    from gen2sm.backbones import zero123_io
+    from gen2sm.generators import sv3d, zero123plus
+
+    assert sv3d.CLIP_MEAN is zero123_io.CLIP_MEAN is zero123plus.CLIP_MEAN and sv3d.CLIP_STD is zero123_io.CLIP_STD
+    assert list(zero123_io.CLIP_MEAN) == OPENAI_CLIP_MEAN and list(zero123_io.CLIP_STD) == OPENAI_CLIP_STD
 
 
 def test_clip_input_normalisation():
@@ -311,7 +496,7 @@ def test_uncond_branch_zeroes_crossattn_and_concat_keeps_the_vector(gen, view):
     g = torch.Generator().manual_seed(gen.seed)
     torch.randn(x_in.shape, generator=g)
     x0 = torch.randn(21, 4, 8, 8, generator=g) * math.sqrt(1 + 700.0 ** 2)
-    c_in = float(edm_v_scalings(700.0)[2])
+    c_in = float(_edm_v_scalings(700.0)[2])
     assert torch.allclose(first["sample"][1, :, :4], c_in * x0, atol=1e-5)
     assert torch.equal(first["sample"][0, :, :4], first["sample"][1, :, :4])
 

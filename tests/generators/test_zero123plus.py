@@ -22,6 +22,7 @@ from gen2sm.generators.zero123plus import (
     ReferenceAttnProcessor,
     Zero123PlusGenerator,
     Zero123PlusPipeline,
+    clip_image_processor,
     composite_on_grey,
     install_reference_attention,
     ramp_conditioning,
@@ -102,6 +103,38 @@ def test_fe_vae_normalisation_and_preprocessing(gen):
     mean = torch.tensor([0.48145466, 0.4578275, 0.40821073]).view(1, 3, 1, 1)
     std = torch.tensor([0.26862954, 0.26130258, 0.27577711]).view(1, 3, 1, 1)
     assert torch.allclose(c, (GREY / 255 - mean) / std * torch.ones_like(c), atol=1e-5)
+
+
+def _reference_preprocess(image8, spec):
+    """Reference: CLIPImageProcessor's PIL path written out: resize, centre crop, / 255, (x - mean) / std."""
+    from PIL import Image
+
+    pil = Image.fromarray(image8).resize((spec["size"], spec["size"]), Image.Resampling(spec["resample"]))
+    a = np.asarray(pil, dtype=np.float32) / np.float32(255.0)
+    o = (spec["size"] - spec["crop"]) // 2
+    a = a[o:o + spec["crop"], o:o + spec["crop"]]
+    a = (a - np.asarray(spec["mean"], dtype=np.float32)) / np.asarray(spec["std"], dtype=np.float32)
+    return torch.from_numpy(np.ascontiguousarray(a.transpose(2, 0, 1)))[None]
+
+
+@pytest.mark.parametrize("side", [48, 64, 100, 333])
+def test_preprocessing_is_the_pil_clip_image_processor(gen, side):
+    """transformers' PIL CLIPImageProcessor = its path written out (fp32, atol 1e-6), bilinear fe_vae and bicubic fe_clip."""
+    import transformers
+
+    p = gen.pipeline
+    assert type(p.processors[0]).__name__ in ("CLIPImageProcessorPil", "CLIPImageProcessor")
+    if hasattr(transformers, "CLIPImageProcessorPil"):
+        assert isinstance(p.processors[0], transformers.CLIPImageProcessorPil)
+    image8 = np.random.default_rng(side).integers(0, 256, (side, side, 3), dtype=np.uint8)
+    v, c = p.preprocess(image8)
+    for got, spec in ((v, p.fe_vae), (c, p.fe_clip)):
+        ref = _reference_preprocess(image8, spec)
+        assert got.dtype == torch.float32 and got.shape == ref.shape == (1, 3, spec["crop"], spec["crop"])
+        assert (got - ref).abs().max().item() <= 1e-6
+    spec = {**p.fe_clip, "size": 40, "crop": 32}  # a crop smaller than the resize: the centre crop
+    got = clip_image_processor(spec)(images=image8, return_tensors="pt", input_data_format="channels_last").pixel_values
+    assert (got - _reference_preprocess(image8, spec)).abs().max().item() <= 1e-6
 
 
 def test_condition_latent_is_an_unscaled_posterior_sample(gen):
