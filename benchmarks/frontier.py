@@ -62,6 +62,10 @@ from gen2sm.config import model_timestep_range  # noqa: E402
 from gen2sm.data.pairs import synthetic_pairs  # noqa: E402
 from gen2sm.eval.synthetic import PairResult, run_pairs, viewpoint_change  # noqa: E402
 
+#: the benchmarks' own config groups (``search=grid_fast``, ``search=halving``, ``search=halving_trust``), on the
+#: search path of every configuration composed here (``extra_search_path``)
+BENCHMARK_CONFIGS = Path(__file__).resolve().parent / "configs"
+
 #: configuration name -> (preset, overrides): the presets, and each row saving alone on top of the
 #: paper's 64 views at M = 1 (so every saving's cost and worth shows apart)
 CONFIGS: dict[str, tuple[str, list[str]]] = {
@@ -311,7 +315,7 @@ def main(argv: list[str] | None = None) -> None:
             def estimator(o: str, preset=preset, ov=ov) -> Gen2SM:
                 nonlocal backbone
                 overrides = [*common, *ov, *([f"backbone.mesh={o}"] if args.track == "oracle" else [])]
-                est = Gen2SM.from_config(preset, overrides, backbone=backbone)
+                est = Gen2SM.from_config(preset, overrides, extra_search_path=[BENCHMARK_CONFIGS], backbone=backbone)
                 backbone = est.backbone
                 return est
 

@@ -132,8 +132,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     _add_config(p)
     p.add_argument("--ref-elevation", type=float, default=None, metavar="DEG", help="reference camera elevation, degrees")
     p.add_argument("--ref-mask", default=None, metavar="PATH|auto",
-                   help="reference object mask file, or 'auto' (GrabCut, no weights); default: the alpha channel, else the "
-                   "non-white pixels on a white background, else auto")
+                   help="reference object mask file, or 'auto' (the configured masker: masker=grabcut, no weights, by default; "
+                   "masker=rembg masker.model_path=FILE); default: the alpha channel, else the non-white pixels on a white "
+                   "background, else auto")
     p.add_argument("--save-masks", default=None, metavar="DIR",
                    help="write the mask used for each image as DIR/<image stem>_mask.png (8-bit, 255 = object, the image's resolution)")
     _add_quiet(p)
@@ -326,7 +327,9 @@ def _eval_parser(sub: Any) -> None:
                        no_self_help="drop a self-pair (reference = query)")
     ev.add_argument("--unknown-elevations", action="store_true",
                     help="give the views no elevation even where the dataset knows it (use with elevation=one2345)")
-    ev.add_argument("--protocol", default=None, choices=("paper",),
+    from gen2sm.config import available
+
+    ev.add_argument("--protocol", default=None, choices=available("protocol"),
                     help="the authors' evaluation protocol (gen2sm.eval.protocol): elevations estimated by One-2-3-45 at "
                     "the official settings, none given; the query with the reference's intrinsics; recorded in the "
                     "results header (default: gen2sm's evaluation)")
@@ -392,9 +395,9 @@ def _elevation(args: argparse.Namespace) -> int:
 
     if not _overrides_choose(args.overrides, "elevation"):
         args.overrides = ["elevation=one2345", *args.overrides]
-    _check_config(args)
-    view = load_view(args.image, mask=args.mask)  # the image first: a bad one is reported before any model is built
-    est = _estimator(args)
+    masker = _masker(_check_config(args))
+    view = load_view(args.image, mask=args.mask, masker=masker)  # the image first: a bad one is reported before any model is built
+    est = _estimator(args, masker)
     if not est.elevation.estimates:
         raise ValueError(f"elevation={est.elevation.name} estimates nothing; use elevation=one2345")
     found = est.estimate_elevation(view)
@@ -622,9 +625,10 @@ def _check_accelerator(accelerator: str, devices: int | str) -> None:
                          f"use --devices {found} or fewer")
 
 
-def _check_config(args: argparse.Namespace) -> None:
+def _check_config(args: argparse.Namespace) -> Any:
     """Compose ``--config`` and the overrides without building anything, so that a bad setting is
-    reported before any image is read or model built (:func:`gen2sm.config.compose` raises it).
+    reported before any image is read or model built (:func:`gen2sm.config.compose` raises it); returns
+    the composed config.
 
     ``estimate`` and ``prepare`` add ``elevation=one2345`` later when the reference turns out to have no
     elevation (:func:`_assume`), so ``elevation.*`` settings without ``elevation=`` are also tried with it.
@@ -632,21 +636,61 @@ def _check_config(args: argparse.Namespace) -> None:
     from gen2sm.config import compose
 
     try:
-        compose(args.config, args.overrides)
+        return compose(args.config, args.overrides)
     except ValueError:
         if _overrides_choose(args.overrides, "elevation"):
             raise
-        compose(args.config, ["elevation=one2345", *args.overrides])
+        return compose(args.config, ["elevation=one2345", *args.overrides])
 
 
-def _estimator(args: argparse.Namespace):
-    """The :class:`gen2sm.Gen2SM` of ``--config`` and the overrides (no progress bars with ``--quiet``)."""
+def _masker(cfg: Any) -> Any:
+    """The configured automatic masker (the ``masker`` node of ``cfg``; ``--ref-mask auto``), or ``None`` (GrabCut)
+    without one. It is built when an image first needs it, so that a bad image is refused before a masker's
+    model (``masker=rembg``) is loaded, and an image that needs none loads none."""
+    if not cfg.get("masker"):
+        return None
+    from hydra.utils import get_object
+
+    from gen2sm.config import instantiate_node
+    from gen2sm.masks import Masker
+
+    try:
+        label = str(getattr(get_object(str(cfg.masker.get("_target_"))), "name", "masker"))
+    except Exception:  # a bad target: reported with its cause when the masker is built
+        label = "masker"
+
+    class ConfiguredMasker(Masker):
+        """The ``masker`` node of the configuration, built on first use."""
+
+        name = label
+        built: Masker | None = None
+
+        def masker(self) -> Masker:
+            if self.built is None:
+                self.built = instantiate_node(cfg, "masker", Masker)
+            return self.built
+
+        def segment(self, rgb: Any) -> Any:
+            return self.masker().segment(rgb)
+
+        def __call__(self, image: Any, name: str = "the image") -> Any:
+            return self.masker()(image, name)
+
+        def identity(self) -> dict:
+            return self.masker().identity()
+
+    return ConfiguredMasker()
+
+
+def _estimator(args: argparse.Namespace, masker: Any = None):
+    """The :class:`gen2sm.Gen2SM` of ``--config`` and the overrides (no progress bars with ``--quiet``), with
+    ``masker`` (already built from the same config) instead of building the config's again."""
     from gen2sm.estimator import Gen2SM
 
     overrides = list(args.overrides)
     if args.quiet:
         overrides.append("progress=false")
-    return Gen2SM.from_config(args.config, overrides)
+    return Gen2SM.from_config(args.config, overrides, masker=masker)
 
 
 def _overrides_choose(overrides: Sequence[str], group: str) -> bool:
@@ -654,15 +698,15 @@ def _overrides_choose(overrides: Sequence[str], group: str) -> bool:
     return any(o.split("=", 1)[0].lstrip("+~") == group for o in overrides)
 
 
-def _reference_view(args: argparse.Namespace) -> Any:
-    """The reference image as a view (``None`` for a folder written by ``gen2sm prepare``)."""
+def _reference_view(args: argparse.Namespace, masker: Any = None) -> Any:
+    """The reference image as a view (``None`` for a folder written by ``gen2sm prepare``), ``masker`` its automatic masker."""
     from gen2sm.images import load_view
 
     if Path(args.ref).is_dir():
         if args.ref_elevation is not None:
             raise ValueError("--ref-elevation cannot change a prepared reference; prepare it again instead")
         return None
-    return load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+    return load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation, masker=masker)
 
 
 def _assume(args: argparse.Namespace, ref_view: Any, query: Any) -> None:
@@ -693,7 +737,7 @@ def _reference(est, args: argparse.Namespace, view: Any = None):
     """The reference state: a folder written by ``gen2sm prepare`` loaded, or the reference image (``view``) prepared."""
     from gen2sm.scores.state import ReferenceState
 
-    view = view if view is not None else _reference_view(args)
+    view = view if view is not None else _reference_view(args, est.masker)
     if view is None:
         return ReferenceState.load(args.ref)
     _save_mask(view, args)
@@ -771,11 +815,11 @@ def _prepare(args: argparse.Namespace) -> int:
     if Path(args.ref).is_dir():
         raise ValueError(f"REF '{args.ref}' is a folder; 'prepare' takes a reference image (a prepared folder is "
                          "already prepared: pass it to 'gen2sm estimate')")
-    _check_config(args)
+    masker = _masker(_check_config(args))
     # the image first: a refused image or mask is reported before any model is built
-    ref_view = load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation)
+    ref_view = load_view(args.ref, mask=args.ref_mask, elevation=args.ref_elevation, masker=masker)
     _assume(args, ref_view, None)  # no elevation: estimated, as 'estimate' does
-    est = _estimator(args)
+    est = _estimator(args, masker)
     state = _reference(est, args, ref_view)
     folder = state.save(args.out_dir)
     exported = state.export_views(args.export_views) if args.export_views else None
@@ -817,17 +861,17 @@ def _estimate(args: argparse.Namespace) -> int:
         _check_accelerator(args.accelerator, devices)
     if args.save_masks is not None:
         _check_folder(args.save_masks, "--save-masks")
-    _check_config(args)
+    masker = _masker(_check_config(args))
     # the images first: a refused mask (or a bad file) is reported before any model is loaded
-    ref_view = _reference_view(args)
-    query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation)
+    ref_view = _reference_view(args, masker)
+    query = load_view(args.query, mask=args.query_mask, elevation=args.query_elevation, masker=masker)
     _assume(args, ref_view, query)
     fabric = None
     if devices != 1:
         from gen2sm.eval.runner import launch_fabric
 
         fabric = launch_fabric(args.accelerator, devices, 1, "ddp")  # every rank runs this command from the start
-    est = _estimator(args)
+    est = _estimator(args, masker)
     if fabric is not None:
         est.shard(fabric)
         if fabric.global_rank > 0:

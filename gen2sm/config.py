@@ -7,13 +7,21 @@ only an editable one) carries them. Layout (:func:`available` lists a group's op
     backbone/*.yaml      zero123_105000 (default), zero123_xl, shipped, tiny_random, oracle, ...
     generator/*.yaml     backbone (default), zero123plus, sv3d, files, *_tiny_random: the two-side
                          score's intermediate views (the score's ``generator: ${generator}``)
+    generator/base/*.yaml  the settings a generator shares with its *_tiny_random twin
     score/*.yaml         two_side (default), two_side_paper, one_side, generate_match
     search/*.yaml        grid_trust (default), grid_sgd, grid_cma_trust, grid, ...
-    search/stage/*.yaml  stages that several searches include (sgd.yaml)
+    search/stage/*.yaml  the stages the searches include (grid, cma, sgd, trust)
     elevation/*.yaml     given (default), one2345
     roll/*.yaml          none (default), grid
     initializer/*.yaml   none (default), essential, vggt: starting viewpoints proposed to the search
+    masker/*.yaml        grabcut (default), rembg: the automatic mask (``mask="auto"``, ``--ref-mask auto``)
+    matcher/*.yaml       sift, loftr, flow: not chosen here; named in the elevation estimator's and the
+                         initializer's settings (``elevation.matcher=loftr``; :func:`gen2sm.matching.build_matcher`)
+    protocol/*.yaml      paper: ``gen2sm eval --protocol paper``'s fixed settings (``+protocol=paper``)
     preset/*.yaml        paper, light, fast, demo (``Gen2SM.from_config(NAME)``)
+
+Each folder is a config group, one option per file (:func:`groups` lists them); a plugin kind's
+group is its registry, each option naming its class with ``_target_`` (:mod:`gen2sm.registry`).
 
 **One default per setting.** ``compose(None)`` is the primary config with no preset: the groups'
 default options and ``gen2sm.yaml``'s knobs, which equal the constructors' defaults (a class built
@@ -38,7 +46,7 @@ A generator other than ``backbone`` composed with a score that uses none (``one_
 ``generate_match``) is refused too: it would be silently ignored.
 
 Objects are built with Hydra's ``instantiate`` from their ``_target_`` — only the nodes
-``backbone``, ``score`` (with the ``generator`` it names), ``search``, ``elevation``, ``roll`` and ``initializer`` are instantiated, by
+``backbone``, ``score`` (with the ``generator`` it names), ``search``, ``elevation``, ``roll``, ``initializer`` and ``masker`` are instantiated, by
 :meth:`gen2sm.Gen2SM.from_config`, and each result must implement its interface. A plugin is any importable class named by ``_target_``
 (e.g. ``score._target_=my_pkg.MyScore``).
 """
@@ -53,9 +61,10 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-__all__ = ["CONFIG_DIR", "available", "compose", "gradient_stages", "instantiate_node", "model_timestep_range"]
+from gen2sm.registry import CONFIG_DIR, options
 
-CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+__all__ = ["CONFIG_DIR", "available", "compose", "gradient_stages", "groups", "instantiate_node", "model_timestep_range"]
+
 PRIMARY = "gen2sm"
 
 
@@ -83,9 +92,14 @@ if not OmegaConf.has_resolver("gen2sm.model_timestep_range"):
 
 
 def available(group: str) -> list[str]:
-    """Names of the shipped configs in a group (``backbone``, ``score``, ``search``, ``preset``)."""
-    folder = CONFIG_DIR / group
-    return sorted(p.stem for p in folder.glob("*.yaml")) if folder.is_dir() else []
+    """Names of the shipped configs in a group (``backbone``, ``score``, ``search``, ``preset``, ...):
+    :func:`gen2sm.registry.options`."""
+    return options(group)
+
+
+def groups() -> list[str]:
+    """Every shipped config group, as ``GROUP`` or ``GROUP/SUB`` (``search/stage``), sorted."""
+    return sorted(str(p.relative_to(CONFIG_DIR)) for p in CONFIG_DIR.rglob("*") if p.is_dir() and any(p.glob("*.yaml")))
 
 
 def _hydra_compose(config_dir: Path, config_name: str, overrides: list[str]) -> tuple[DictConfig, dict[str, Any]]:
@@ -274,8 +288,8 @@ def _explain(exc: Exception) -> str:
     if "Could not override" in msg or "Key '" in msg and "is not in struct" in msg:
         return f"unknown config key: {first.rstrip('.')}. Use an existing key, or prefix with '+' to add a new one"
     if "Could not find" in msg or "In 'gen2sm'" in msg and "not found" in msg:
-        groups = {g: available(g) for g in ("backbone", "generator", "score", "search", "preset")}
-        return f"unknown config option: {first.rstrip('.')}. Available: {groups}"
+        every = {g: available(g) for g in groups()}
+        return f"unknown config option: {first.rstrip('.')}. Available: {every}"
     return f"invalid configuration: {first}"
 
 

@@ -63,7 +63,7 @@ from typing import Any, Protocol, runtime_checkable
 import torch
 
 from gen2sm.scores.base import Objective
-from gen2sm.search.base import SearchObjective, Terms, _CallableObjective, as_search_objective
+from gen2sm.search.base import CallableObjective, SearchObjective, Terms, as_search_objective
 
 __all__ = [
     "FEW_TERMS", "Communicator", "ShardedObjective", "SingleProcess", "TorchDistributedCommunicator", "as_communicator",
@@ -180,7 +180,7 @@ def shares(n: int, world: int) -> list[tuple[int, int]]:
 
 def _unadapted(objective: Any) -> Any:
     """The callable behind :func:`gen2sm.search.base.as_search_objective`'s adapter (which is made anew on every call)."""
-    return objective.fn if isinstance(objective, _CallableObjective) else objective
+    return objective.fn if isinstance(objective, CallableObjective) else objective
 
 
 def _cpu_float64(x: Any, what: str) -> torch.Tensor:

@@ -51,6 +51,7 @@ from gen2sm.elevation.base import ElevationEstimate, ElevationEstimator
 from gen2sm.elevation.given import GivenElevation
 from gen2sm.images import View, load_view
 from gen2sm.initializers.base import Initializer, InitializerRefused
+from gen2sm.masks.base import Masker
 from gen2sm.scores.base import Score
 from gen2sm.scores.state import ReferenceState
 from gen2sm.search.base import Bounds, Candidate, Evaluation, SearchStrategy
@@ -164,6 +165,9 @@ class Gen2SM:
             config group ``initializer``), which the search's first strategy evaluates beside its
             own candidates (:attr:`gen2sm.search.Candidate.proposals`); a refusal is recorded in
             :attr:`PoseEstimate.initializer` and the search runs as without it. ``None``: none.
+        masker: the automatic masker of the images this estimator loads itself (``mask="auto"``,
+            and an image with no alpha and no white background: :func:`gen2sm.images.load_view`;
+            config group ``masker``). ``None``: :class:`gen2sm.masks.GrabCutMasker` with its defaults.
     """
 
     def __init__(
@@ -179,6 +183,7 @@ class Gen2SM:
         roll: RollSearch | None = None,
         score_at_pose: bool = True,
         initializer: Initializer | None = None,
+        masker: Masker | None = None,
     ) -> None:
         if not isinstance(backbone, NovelViewBackbone):
             raise ValueError(f"backbone must be a NovelViewBackbone, got {type(backbone).__name__}")
@@ -208,9 +213,12 @@ class Gen2SM:
             if not search.accepts_proposals:
                 raise ValueError(
                     f"the search {type(search).__name__} does not evaluate an initializer's proposals (its first strategy must, "
-                    "e.g. the grid: search=grid, grid_fast, grid_sgd or grid_trust); choose such a search or initializer=none"
+                    "e.g. the grid: search=grid, grid_sgd or grid_trust); choose such a search or initializer=none"
                 )
         self.initializer = initializer
+        if masker is not None and not isinstance(masker, Masker):
+            raise ValueError(f"masker must be a gen2sm.masks.Masker or None, got {type(masker).__name__}")
+        self.masker = masker
         self.communicator: Any = None  # set by shard(): the ranks the search's candidates are split over
 
     @classmethod
@@ -220,6 +228,7 @@ class Gen2SM:
         overrides: Sequence[str] = (),
         extra_search_path: Sequence[str | os.PathLike] = (),
         backbone: NovelViewBackbone | None = None,
+        masker: Masker | None = None,
     ) -> Gen2SM:
         """Build an estimator from a preset name or a YAML file plus Hydra overrides.
 
@@ -230,6 +239,7 @@ class Gen2SM:
             backbone: an already built backbone to use instead of instantiating the config's (e.g.
                 one loaded model shared by several estimators); the config's backbone node is then
                 not instantiated.
+            masker: likewise, an already built masker instead of the config's ``masker`` node.
         """
         from gen2sm.config import compose, instantiate_node
 
@@ -242,11 +252,14 @@ class Gen2SM:
         elevation = instantiate_node(cfg, "elevation", ElevationEstimator) if cfg.get("elevation") is not None else None
         roll = instantiate_node(cfg, "roll", RollSearch) if cfg.get("roll") else None
         initializer = instantiate_node(cfg, "initializer", Initializer) if cfg.get("initializer") else None
+        if masker is None and cfg.get("masker"):
+            masker = instantiate_node(cfg, "masker", Masker)
         default = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items()}  # a config may omit a knob
         lo, hi = cfg.get("bounds", {}).get("elevation", default["bounds"].elevation)
         return cls(backbone, score, search, Bounds((float(lo), float(hi))), bool(cfg.get("progress", default["progress"])), cfg,
                    elevation, upright=str(cfg.get("upright", default["upright"])), roll=roll,
-                   score_at_pose=bool(cfg.get("score_at_pose", default["score_at_pose"])), initializer=initializer)
+                   score_at_pose=bool(cfg.get("score_at_pose", default["score_at_pose"])), initializer=initializer,
+                   masker=masker)
 
     def shard(self, communicator: Any) -> Gen2SM:
         """Split the candidate evaluations of every :meth:`estimate` over the ranks of ``communicator``.
@@ -302,7 +315,7 @@ class Gen2SM:
         Raises:
             ValueError: the estimator cannot estimate (``given``) and the view has no elevation.
         """
-        view = view if isinstance(view, View) else load_view(view)
+        view = view if isinstance(view, View) else load_view(view, masker=self.masker)
         if not self.elevation.estimates:
             return self.elevation.estimate(self.backbone, view, progress=self.progress)
         return self.elevation.estimate(self.backbone, view.with_elevation(None), progress=self.progress)
@@ -334,7 +347,7 @@ class Gen2SM:
         Raises:
             ValueError: the elevation is unknown and the estimator is ``given``, or it is outside [-90, 90].
         """
-        view = view if isinstance(view, View) else load_view(view)
+        view = view if isinstance(view, View) else load_view(view, masker=self.masker)
         if elevation is not None:
             check_elevation(elevation, "reference elevation")
             view = view.with_elevation(float(elevation))
@@ -370,7 +383,7 @@ class Gen2SM:
             from gen2sm.distributed import check_same_on_all_ranks
 
             check_same_on_all_ranks(state.tensors, self.communicator, "reference state", extra=state.elevation)
-        query = query if isinstance(query, View) else load_view(query)
+        query = query if isinstance(query, View) else load_view(query, masker=self.masker)
         start = time.perf_counter()
         found = self._elevation_of(query, "query")
         initial = None if found is None else float(found.elevation)

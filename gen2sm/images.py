@@ -614,6 +614,7 @@ def load_view(
     name: str | None = None,
     min_object_size: int = 4,
     roll: float = 0.0,
+    masker: Any = None,
 ) -> View:
     """Load an image of the object as a :class:`View` (mask, white background, look-at warp).
 
@@ -622,11 +623,11 @@ def load_view(
             ``(3|4, H, W)`` in [0, 1], PIL image, or a synthetic render (an object with ``image``,
             ``mask``, ``K`` and ``meta`` attributes, such as :class:`gen2sm.data.synthetic.Render`).
         mask: object mask — file path or array ``(H, W)``: bool, 0/1 integers, 8-bit thresholded at
-            125, or float thresholded at 0.5; ``"auto"`` (an automatic mask, :mod:`gen2sm.masks`:
-            GrabCut seeded from the border, no weights) or a :class:`gen2sm.masks.Masker`. Default:
-            the alpha channel if there is one, else, on a white background
-            (:func:`gen2sm.masks.plain_background`), the pixels that are not white (some channel
-            ``<= white_threshold``), else ``"auto"``. Which one was used is ``View.original["mask_method"]``.
+            125, or float thresholded at 0.5; ``"auto"`` (``masker``'s automatic mask) or a
+            :class:`gen2sm.masks.Masker`. Default: the alpha channel if there is one, else, on a white
+            background (:func:`gen2sm.masks.plain_background`), the pixels that are not white (some
+            channel ``<= white_threshold``), else ``"auto"`` (:func:`gen2sm.masks.automatic_masker`).
+            Which one was used is ``View.original["mask_method"]``.
         K: ``(3, 3)`` intrinsics in pixels. Default: the render's K or a PNG's metadata K if present,
             else ``f = sqrt(w^2 + h^2)`` with the principal point at the image centre.
         elevation: elevation of the camera looking at the object, in degrees, if known; within
@@ -644,6 +645,9 @@ def load_view(
             its camera were turned about the optical axis, ``x_new = R_z(roll) x_orig``, onto a
             canvas large enough to hold all of it (:attr:`View.roll`), and framed by the bbox of the
             turned mask, anti-aliased (:func:`_roll_camera`); 0 (default) leaves it as taken.
+        masker: the :class:`gen2sm.masks.Masker` of ``mask="auto"`` (the ``masker`` config group's
+            choice; :class:`gen2sm.Gen2SM` passes its own). ``None``: GrabCut with its defaults
+            (:class:`gen2sm.masks.GrabCutMasker`, no weights).
 
     Returns:
         The :class:`View`.
@@ -661,7 +665,7 @@ def load_view(
     label = name or default_name
     _check_image_size(rgb.shape[1], rgb.shape[0], f"'{label}'" if label != "image" else "")  # before any masker
     meta_all = {**file_meta, **render_meta, **(dict(meta) if meta else {})}
-    m, mask_method = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label)
+    m, mask_method = _object_mask(rgb, alpha, mask, white_threshold, min_object_size, label, masker)
     elevation = _check_view_settings(elevation, size, margin)
     Km = _intrinsics(meta_all["K"] if K is None and "K" in meta_all else K, rgb.shape[1], rgb.shape[0])
     check_finite([roll], "roll")
@@ -702,9 +706,9 @@ def _unpack_render(source: Any, mask: Any, K: Any) -> tuple[Any, Any, Any, dict]
 
 
 def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_threshold: int, min_object_size: int,
-                 name: str) -> tuple[np.ndarray, str]:
-    """``(mask (H, W) bool, method)`` of :func:`load_view`: the given ``mask``, else the alpha channel, else
-    not white on a white background, else automatic (:mod:`gen2sm.masks`).
+                 name: str, masker: Any = None) -> tuple[np.ndarray, str]:
+    """``(mask (H, W) bool, method)`` of :func:`load_view`, from the source :func:`gen2sm.masks.automatic_masker`
+    picks: the given ``mask``, the alpha channel, the non-white pixels, or ``masker``'s automatic mask.
 
     Raises:
         ValueError: a bad mask (:func:`_read_mask`), an empty one, an object whose bbox is smaller
@@ -713,14 +717,10 @@ def _object_mask(rgb: np.ndarray, alpha: np.ndarray | None, mask: Any, white_thr
     from gen2sm import masks
 
     h, w = rgb.shape[:2]
-    if isinstance(mask, masks.Masker) or (isinstance(mask, str) and mask == "auto"):
-        masker, label = masks.build_masker("grabcut" if isinstance(mask, str) else mask), name
-    elif mask is None and alpha is None and not masks.plain_background(rgb, white_threshold):
-        masker, label = masks.build_masker("grabcut"), f"{name} (no alpha, no white background: an automatic mask)"
-    else:
-        masker = None
-    if masker is not None:
-        m, method = masker(rgb, label), masker.name
+    chosen = masks.automatic_masker(mask, alpha is not None, rgb, masker, white_threshold)
+    if chosen is not None:
+        label = f"{name} (no alpha, no white background: an automatic mask)" if mask is None else name
+        m, method = chosen(rgb, label), chosen.name
     elif mask is not None:
         m, method = _read_mask(mask, (h, w)), "given"
     elif alpha is not None:

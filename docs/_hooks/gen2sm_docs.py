@@ -4,8 +4,9 @@
   table NAME rendered from the package's own sources instead of a copy kept by hand:
 
   - ``protocol-table``: the paper-protocol table, :func:`gen2sm.eval.protocol.protocol_table_markdown`;
-  - ``protocol-settings``: the One-2-3-45 settings ``--protocol paper`` writes (``get_protocol``'s
-    overrides, per dataset kind) beside the defaults of ``gen2sm/configs/elevation/one2345.yaml``;
+  - ``protocol-settings``: the One-2-3-45 settings ``--protocol paper`` makes (its config,
+    ``gen2sm/configs/protocol/paper.yaml``, and the repeats by dataset kind, ``ONE2345_REPEATS``)
+    beside the defaults of ``gen2sm/configs/elevation/one2345.yaml``;
   - ``presets``: what each ``gen2sm/configs/preset/*.yaml`` sets;
   - ``config-groups``: every config group, its default (``gen2sm/configs/gen2sm.yaml``) and its options;
   - ``config-options``: each option with the comment its YAML file opens with;
@@ -43,8 +44,10 @@ FIGURES = {
 
 MARKER = re.compile(r"<!--\s*gen2sm:([a-z-]+)\s*-->")
 
-#: the config groups in the order the primary config's defaults list names them
-GROUPS = ("preset", "backbone", "generator", "score", "search", "elevation", "roll", "initializer")
+#: the config groups in the order the primary config's defaults list names them, then the groups it does not
+#: choose (the matchers, built by name; the protocols, ``gen2sm eval --protocol``)
+GROUPS = ("preset", "backbone", "generator", "score", "search", "elevation", "roll", "initializer", "masker", "matcher",
+          "protocol")
 
 
 @lru_cache(maxsize=1)
@@ -122,13 +125,10 @@ def protocol_settings() -> str:
     """What ``--protocol paper`` sets for One-2-3-45 per dataset kind, beside ``elevation/one2345.yaml``'s defaults."""
     protocol = protocol_module()
     kinds = {"gso": "GSO", "navi": "NAVI", "other": "other data"}
-    written = {}
-    for kind in kinds:
-        settings = {}
-        for override in protocol.get_protocol("paper", kind=kind).overrides:
-            key, _, value = override.partition("=")
-            settings[key] = value
-        written[kind] = settings
+    paper = _load(CONFIGS / "protocol" / "paper.yaml")
+    fixed: dict = dict(_group_overrides(paper))  # the group the protocol chooses: elevation=one2345
+    fixed.update({f"elevation.{k}": v for k, v in paper.get("elevation", {}).items()})
+    written = {kind: {**fixed, "elevation.repeats": protocol.ONE2345_REPEATS[kind]} for kind in kinds}
     defaults = {"elevation": _primary_defaults()["elevation"]}
     defaults.update({f"elevation.{k}": v for k, v in _load(CONFIGS / "elevation" / "one2345.yaml").items()
                      if not k.startswith("_")})
@@ -136,10 +136,9 @@ def protocol_settings() -> str:
     lines = ["| key | gen2sm's default | " + " | ".join(f"`--protocol paper`, {v}" for v in kinds.values()) + " |",
              "|" + "---|" * (2 + len(kinds))]
     for key in keys:
-        default = defaults.get(key, "—")
-        row = [f"`{key}`", _cell(default) if key in defaults else "—"]
-        row += [f"`{written[kind][key]}`" if key in written[kind] else "—" for kind in kinds]
-        lines.append("| " + " | ".join(c.replace("|", "\\|") if not c.startswith("`") else c for c in row) + " |")
+        row = [f"`{key}`", _cell(defaults[key]) if key in defaults else "—"]
+        row += [_cell(written[kind][key]) if key in written[kind] else "—" for kind in kinds]
+        lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -41,5 +41,5 @@ class HuberTwoSideScore(TwoSideScore):
         r = residual.float()
         return F.huber_loss(r, torch.zeros_like(r), reduction="none", delta=self.delta).flatten(1).mean(1)
 
-    def config(self) -> dict:
-        return {**super().config(), "delta": self.delta}
+    def identity(self) -> dict:
+        return {**super().identity(), "delta": self.delta}

@@ -1,7 +1,7 @@
 # Primary config of gen2sm. Compose it with `Gen2SM.from_config(NAME, overrides=[...])` or
 # `gen2sm estimate ... --config NAME KEY=VALUE ...`; NAME picks a preset (preset/NAME.yaml).
 #
-# Groups choose implementations:   backbone=...  generator=...  score=...  search=...  elevation=...  roll=...  initializer=...
+# Groups choose implementations:   backbone=...  generator=...  score=...  search=...  elevation=...  roll=...  initializer=...  masker=...
 # Top-level knobs are shared by the implementations and set by presets (a search's own settings,
 # e.g. search.strategies.sgd.iterations, live in its node):
 defaults:
@@ -12,6 +12,7 @@ defaults:
   - elevation: given
   - roll: none          # roll=grid also searches the query's in-plane roll
   - initializer: none   # initializer=essential (or vggt) proposes starting viewpoints to the search
+  - masker: grabcut     # the automatic mask of a photo with no alpha and no white background (--ref-mask auto)
   - preset: paper
   - score: two_side     # after the preset: a score may choose the search it needs (score/one_side.yaml)
 

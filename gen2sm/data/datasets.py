@@ -111,7 +111,7 @@ def pair_from_dict(d: dict[str, Any]) -> PosePair:
     )
 
 
-def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True, intrinsics: str = "own") -> Any:
+def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True, intrinsics: str = "own", masker: Any = None) -> Any:
     """One image of a pair (``side``: ``"reference"`` or ``"query"``) as a :class:`gen2sm.images.View`.
 
     Where the dataset knows the elevations (a z-up frame), the view gets its pose in
@@ -124,7 +124,8 @@ def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True, int
 
     ``intrinsics``: ``"own"`` (each image with its own ``K``, gen2sm's default) or ``"reference"``
     (the query too with the reference's ``K``, as the authors' evaluation code does:
-    ``gen2sm eval --protocol paper``).
+    ``gen2sm eval --protocol paper``). ``masker``: the automatic masker of an image with no mask file,
+    no alpha and no white background (:func:`gen2sm.images.load_view`; ``None``: GrabCut).
 
     Raises:
         ValueError: a bad ``side`` or ``intrinsics``, a missing or unreadable image or mask, or an image
@@ -142,7 +143,7 @@ def load_pair_view(pair: PosePair, side: str, known_elevations: bool = True, int
     if not Path(path).is_file():
         raise ValueError(f"{pair.object}: image {path} is missing")
     meta = {"pose": np.asarray(pose).tolist()} if elevation is not None and pose is not None else None
-    view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta)
+    view = load_view(path, mask=None if mask is None else str(mask), K=K, meta=meta, masker=masker)
     if meta is not None and "viewpoint" not in view.meta:
         view = dataclasses.replace(view, meta={**view.meta, "viewpoint": camera_viewpoint(pose)})
     if known_elevations and elevation is not None:

@@ -62,6 +62,6 @@ class ElevationEstimator(ABC):
             ValueError: the elevation cannot be had (e.g. ``given`` without a number).
         """
 
-    def config(self) -> dict:
-        """JSON-serialisable settings (recorded in results)."""
+    def identity(self) -> dict:
+        """The settings that identify this estimator (JSON-serialisable; recorded in results)."""
         return {"name": self.name}

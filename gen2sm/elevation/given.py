@@ -28,7 +28,7 @@ class GivenElevation(ElevationEstimator):
             check_elevation(elevation, "elevation.elevation")
         self.elevation = None if elevation is None else float(elevation)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "elevation": self.elevation}
 
     def estimate(self, backbone: Any, view: Any, progress: bool = False) -> ElevationEstimate:

@@ -345,9 +345,9 @@ class One2345Elevation(ElevationEstimator):
             ldm_ddim_timesteps(self.steps)  # a step count the LDM spacing can take
         self.step_spacing, self.search, self.drop = step_spacing, search, drop
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {
-            "name": self.name, "matcher": self.matcher.config(), "offset": self.offset, "repeats": self.repeats,
+            "name": self.name, "matcher": self.matcher.identity(), "offset": self.offset, "repeats": self.repeats,
             "steps": self.steps, "guidance": self.guidance, "eta": self.eta, "seed": self.seed,
             "elevation_range": list(self.elevation_range), "coarse_step": self.coarse_step, "fine_step": self.fine_step,
             "focal": self.focal, "max_error": self.max_error, "min_matches": self.min_matches, "min_pairs": self.min_pairs, "fallback": self.fallback,

@@ -53,7 +53,7 @@ class InitializerEstimator:
 
     def identity(self) -> dict:
         """The results header's ``model``: the initializer's settings."""
-        return {"initializer": self.initializer.config()}
+        return {"initializer": self.initializer.identity()}
 
     def licenses(self) -> dict[str, str]:
         """``{"initializer": ...}``: the licence of what it runs."""

@@ -3,31 +3,22 @@ r"""Evaluation protocols: what ``gen2sm eval --protocol NAME`` sets besides the 
 gen2sm's default evaluation (no ``--protocol``) gives every view its ground-truth elevation where
 the dataset knows it, loads each image with its own intrinsics and uses the preset as composed. The
 **paper** protocol reproduces the authors' evaluation of Tables 1–2 (the released Gen2SM/E2VG code,
-read, not run) as closely as gen2sm can, and names every place where it cannot:
+read, not run) as closely as gen2sm can. A protocol's settings are of three kinds, each stated once:
 
-* no ground-truth elevation reaches the estimator (``known_elevations=False``); the reference's
-  elevation, and the query's starting elevation, are estimated by One-2-3-45
-  (:class:`gen2sm.elevation.One2345Elevation`) at the official settings: polar angles 11..81 by 10
-  (elevations 79..9), then an asymmetric window best−9..best+10 by 1 without elevation 80
-  (``search="official"``); the four ±10° views generated with DDIM "75" steps of the original LDM
-  sampler (77 steps), guidance 3, η = 1, independent repeats by dataset (:data:`ONE2345_REPEATS`:
-  10 on GSO, 5 on NAVI, 8 on other data); a repeat with a pair of views without matches left out
-  (``drop="repeats"``); the hypothesised cameras' poses used as they are
-  (``translation="hypothesis"``); only the four generated views matched (``use_image=False``);
-  Zero123's nominal intrinsics (f = 280 px at 256 px) for them; 45° when nothing matches;
-* the matcher is SIFT unless a LoFTR weights file is given (the official ``indoor_ds_new.ckpt``
-  cannot be downloaded here);
-* the query is loaded with the **reference's** intrinsics, as the released code does;
-* everything else comes from the ``paper`` preset.
+* **the estimator's fixed settings**: the config ``gen2sm/configs/protocol/NAME.yaml`` (for
+  ``paper``, One-2-3-45 at the official settings), composed as ``+protocol=NAME`` before the user's
+  overrides, which win (:attr:`Protocol.overrides`);
+* **what depends on the dataset**: the One-2-3-45 repeats by dataset kind (:data:`ONE2345_REPEATS`,
+  ``elevation.repeats``; the kind detected from the dataset's layout unless given);
+* **what belongs to the runner**: whether the views get their ground-truth elevations
+  (:attr:`Protocol.known_elevations`: not under ``paper``), which intrinsics the query is loaded with
+  (:attr:`Protocol.intrinsics`: the reference's under ``paper``), and the elevation matcher when a
+  LoFTR weights file is given (LoFTR at One-2-3-45's settings; else the config's SIFT).
 
-Departures that remain (:data:`PAPER_DEPARTURES`, also in the README's protocol table): the query's
-starting elevation comes from One-2-3-45, where the released code reads it off E2VG's Gen6D selector
-(whose pretrained weights gen2sm does not have); the elevation error of a hypothesis is the capped
-Sampson distance of the matches, where the released code triangulates pairs and reprojects into the
-third view; SIFT instead of LoFTR without a weights file.
-
-:data:`PAPER_PROTOCOL_TABLE` holds every setting the authors' evaluation touches: as the paper
-states it, as the released code does it, under ``--protocol paper``, and gen2sm's default.
+:data:`PAPER_PROTOCOL_TABLE` lists every setting the authors' evaluation touches: as the paper states
+it, as the released code does it, under ``--protocol paper`` and gen2sm's default (the documentation
+renders it); :data:`PAPER_DEPARTURES` are the places where the protocol cannot do what the released
+code does, recorded in the results header.
 """
 
 from __future__ import annotations
@@ -36,19 +27,23 @@ import dataclasses
 import os
 from pathlib import Path
 
-__all__ = ["PROTOCOLS", "ONE2345_REPEATS", "PAPER_DEPARTURES", "PAPER_PROTOCOL_TABLE", "Protocol", "get_protocol",
-           "protocol_table_markdown"]
+__all__ = ["PROTOCOLS", "PROTOCOL_CONFIGS", "ONE2345_REPEATS", "ONE2345_LOFTR", "PAPER_DEPARTURES", "PAPER_PROTOCOL_TABLE",
+           "Protocol", "get_protocol", "protocol_table_markdown"]
 
-#: the protocols ``gen2sm eval --protocol`` knows
-PROTOCOLS = ("paper",)
+#: the folder of the protocols' configs (the ``protocol`` config group)
+PROTOCOL_CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "protocol"
 
-#: One-2-3-45 repeats of the official code by dataset kind (``confs.elev_bsz.BSZ``: GSO 10, NAVI 5, custom 8)
+#: the protocols ``gen2sm eval --protocol`` knows: the options of the ``protocol`` config group
+PROTOCOLS = tuple(sorted(p.stem for p in PROTOCOL_CONFIGS.glob("*.yaml")))
+
+#: One-2-3-45 repeats of the official code by dataset kind (``confs.elev_bsz.BSZ``: GSO 10, NAVI 5, custom 8):
+#: ``elevation.repeats`` under every protocol
 ONE2345_REPEATS = {"gso": 10, "navi": 5, "other": 8}
 
-#: Zero123's focal length as a fraction of the image side, which the official elevation code assumes (280 px at 256 px)
-_ZERO123_FOCAL = 280.0 / 256.0
+#: the LoFTR settings of One-2-3-45's elevation code, with a LoFTR weights file (``elevation.matcher_options``)
+ONE2345_LOFTR = "{variant:indoor_new,size:480}"
 
-#: what ``--protocol paper`` cannot do as the released code does, and why
+#: what ``--protocol paper`` cannot do as the released code does, and why (the matcher's only without a LoFTR weights file)
 PAPER_DEPARTURES = (
     "query starting elevation: One-2-3-45 (the paper's words), not E2VG's Gen6D selector (the released code's), "
     "whose pretrained weights gen2sm does not have",
@@ -106,7 +101,8 @@ class Protocol:
         name: the protocol's name (recorded in the results header, checked on resume).
         known_elevations: whether the views get their ground-truth elevations.
         intrinsics: ``"own"`` (each image's) or ``"reference"`` (the reference's for the query too).
-        overrides: configuration overrides applied before the user's (which win).
+        overrides: configuration overrides applied before the user's (which win): the protocol's
+            config (``+protocol=NAME``), then the dataset's and the runner's settings.
         dataset_kind: the kind the settings were chosen for (``gso``, ``navi`` or ``other``).
         departures: where the protocol cannot do what the authors' code does.
     """
@@ -141,7 +137,7 @@ def _kind_of(dataset: str | os.PathLike | None, kind: str) -> str:
 
 def get_protocol(name: str, dataset: str | os.PathLike | None = None, kind: str = "auto",
                  loftr_weights: str | os.PathLike | None = None) -> Protocol:
-    """The protocol ``name`` for a dataset (module docstring).
+    """The protocol ``name`` for a dataset (module docstring): its config and the dataset's and runner's settings.
 
     Args:
         name: ``"paper"``.
@@ -156,27 +152,20 @@ def get_protocol(name: str, dataset: str | os.PathLike | None = None, kind: str 
     if name not in PROTOCOLS:
         raise ValueError(f"unknown protocol {name!r}; known: {', '.join(PROTOCOLS)} (or none: gen2sm's default evaluation)")
     dataset_kind = _kind_of(dataset, kind)
-    overrides = [
-        "elevation=one2345", "elevation.search=official", "elevation.steps=75", "elevation.step_spacing=ldm",
-        "elevation.guidance=3.0", "elevation.eta=1.0", f"elevation.repeats={ONE2345_REPEATS[dataset_kind]}",
-        "elevation.offset=10.0", "elevation.drop=repeats", "elevation.min_matches=1", "elevation.translation=hypothesis",
-        "elevation.use_image=false", f"elevation.focal={_ZERO123_FOCAL!r}", "elevation.fallback=45.0",
-    ]  # the reference enters One-2-3-45 in the generation framing, as in the official code: the default
+    overrides = [f"+protocol={name}", f"elevation.repeats={ONE2345_REPEATS[dataset_kind]}"]
     departures = list(PAPER_DEPARTURES)
     if loftr_weights is not None:
         if not Path(loftr_weights).is_file():
             raise ValueError(f"the LoFTR weights file {loftr_weights} does not exist")
         overrides += ["elevation.matcher=loftr", f"elevation.matcher_weights={Path(loftr_weights).resolve()}",
-                      "elevation.matcher_options={variant:indoor_new,size:480}"]
+                      f"elevation.matcher_options={ONE2345_LOFTR}"]
         departures = [d for d in departures if not d.startswith("matcher:")]
-    else:
-        overrides += ["elevation.matcher=sift"]
     return Protocol(name, known_elevations=False, intrinsics="reference", overrides=tuple(overrides),
                     dataset_kind=dataset_kind, departures=tuple(departures))
 
 
 def protocol_table_markdown() -> str:
-    """:data:`PAPER_PROTOCOL_TABLE` as a markdown table (the README's)."""
+    """:data:`PAPER_PROTOCOL_TABLE` as a markdown table (the documentation's)."""
     head = ("setting", "the paper", "the released code", "--protocol paper", "gen2sm's default", "why the default departs")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in PAPER_PROTOCOL_TABLE]

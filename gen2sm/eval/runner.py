@@ -431,10 +431,11 @@ def _evaluate(run: _Run, todo: list[list[PosePair]], shard: Path, known_elevatio
                              "licenses": estimator(todo[0][0].source).licenses() if todo else {}})
         for group in todo:
             est = estimator(group[0].source)
-            ref_view = load_pair_view(group[0], "reference", known_elevations)  # the same image for the whole group
+            masker = getattr(est, "masker", None)  # the configured automatic masker (an initializer alone has none: GrabCut)
+            ref_view = load_pair_view(group[0], "reference", known_elevations, masker=masker)  # the same image for the whole group
             state = est.prepare_reference(ref_view)
             for pair in group:
-                query_view = load_pair_view(pair, "query", known_elevations, intrinsics=run.intrinsics)
+                query_view = load_pair_view(pair, "query", known_elevations, intrinsics=run.intrinsics, masker=masker)
                 pose = est.estimate(state, query_view)
                 row = _pair_row(pair, ref_view, query_view, pose, rank)
                 _append(handle, row)

@@ -90,7 +90,7 @@ __all__ = [
     "LICENSE",
     "ZERO123PLUS_FOV",
     "ReferenceAttnProcessor",
-    "ReferenceState",
+    "Zero123PlusReference",
     "Zero123PlusGenerator",
     "Zero123PlusPipeline",
     "composite_on_grey",
@@ -232,7 +232,7 @@ def split_tiles(mosaic: torch.Tensor, rows: int = ROWS, cols: int = COLS) -> tor
 
 
 # -- reference attention ------------------------------------------------------------------------------
-class ReferenceState:
+class Zero123PlusReference:
     """What the reference-attention processors of one UNet share: the mode and the stored tokens.
 
     ``mode``: ``None`` (plain attention), ``"write"`` (store each ``attn1`` layer's input) or ``"read"``
@@ -256,10 +256,10 @@ class ReferenceAttnProcessor:
     Args:
         processor: the layer's own processor (e.g. diffusers' ``AttnProcessor2_0``).
         name: the layer's processor name (``unet.attn_processors`` key).
-        state: the :class:`ReferenceState` shared by the UNet's processors.
+        state: the :class:`Zero123PlusReference` shared by the UNet's processors.
     """
 
-    def __init__(self, processor: Any, name: str, state: ReferenceState) -> None:
+    def __init__(self, processor: Any, name: str, state: Zero123PlusReference) -> None:
         self.processor, self.name, self.state = processor, name, state
 
     def __call__(self, attn: Any, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor | None = None,
@@ -278,19 +278,19 @@ class ReferenceAttnProcessor:
         return self.processor(attn, hidden_states, encoder_hidden_states, attention_mask, temb, *args, **kwargs)
 
 
-def install_reference_attention(unet: Any) -> ReferenceState:
+def install_reference_attention(unet: Any) -> Zero123PlusReference:
     """Wrap every self-attention (``*attn1.processor``) of ``unet`` in a :class:`ReferenceAttnProcessor`.
 
     Cross-attention processors (``attn2``) are kept as they are (the same objects) [Z1]. Installing twice
     is refused.
 
     Returns:
-        The :class:`ReferenceState` the processors share.
+        The :class:`Zero123PlusReference` the processors share.
     """
     procs = dict(unet.attn_processors)
     if any(isinstance(p, ReferenceAttnProcessor) for p in procs.values()):
         raise ValueError("this UNet already has reference-attention processors")
-    state = ReferenceState()
+    state = Zero123PlusReference()
     new = {name: ReferenceAttnProcessor(p, name, state) if name.endswith("attn1.processor") else p for name, p in procs.items()}
     if not any(isinstance(p, ReferenceAttnProcessor) for p in new.values()):
         raise ValueError("the UNet has no self-attention (attn1) layers to give reference attention")

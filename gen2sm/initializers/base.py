@@ -104,6 +104,6 @@ class Initializer(abc.ABC):
             InitializerRefused: the images do not determine the geometry.
         """
 
-    def config(self) -> dict:
-        """The settings that identify this initializer."""
+    def identity(self) -> dict:
+        """The settings that identify this initializer (JSON-serialisable; recorded in results)."""
         return {"name": self.name}

@@ -77,8 +77,8 @@ class EssentialInitializer(Initializer):
             raise ValueError(f"homography_share must be > 0, got {homography_share}")
         self.homography_share = float(homography_share)
 
-    def config(self) -> dict:
-        return {"name": self.name, "matcher": self.matcher.config(), "min_matches": self.min_matches,
+    def identity(self) -> dict:
+        return {"name": self.name, "matcher": self.matcher.identity(), "min_matches": self.min_matches,
                 "min_inliers": self.min_inliers, "ransac_px": self.ransac_px, "homography_share": self.homography_share,
                 "images": self.images}
 

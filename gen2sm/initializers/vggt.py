@@ -77,7 +77,7 @@ class VGGTInitializer(Initializer):
         self._model: Any = None
         self._decode: Any = None
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "weights": None if self.weights is None else self.weights.name, "image_size": self.image_size,
                 "dtype": str(self.dtype).replace("torch.", "")}
 

@@ -54,7 +54,7 @@ class Masker(abc.ABC):
     Subclasses implement :meth:`segment`; :meth:`__call__` adds :func:`check_mask`.
     """
 
-    #: the name ``mask=<name>`` and the configs use
+    #: the option of the ``masker`` config group (``masker=<name>``) that builds this masker
     name: str = "masker"
 
     @abc.abstractmethod
@@ -73,8 +73,8 @@ class Masker(abc.ABC):
             raise ValueError(f"{type(self).__name__}.segment returned a mask of shape {raw.shape} for an image of {rgb.shape[:2]}")
         return check_mask(raw, name, method=self.name)
 
-    def config(self) -> dict:
-        """The settings that identify this masker (recorded with the views it masks)."""
+    def identity(self) -> dict:
+        """The settings that identify this masker (JSON-serialisable; recorded with the views it masks)."""
         return {"name": self.name}
 
 

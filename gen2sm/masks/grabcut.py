@@ -136,7 +136,7 @@ class GrabCutMasker(Masker):
         self.iterations, self.border, self.max_side = iterations, float(border), max_side
         self.boxes, self.ring, self.prefer_border_by = boxes, float(ring), float(prefer_border_by)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "iterations": self.iterations, "border": self.border, "max_side": self.max_side,
                 "boxes": list(self.boxes), "ring": self.ring, "prefer_border_by": self.prefer_border_by, "clean": self.clean,
                 "part_share": self.part_share, "part_area": self.part_area}

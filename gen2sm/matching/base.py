@@ -14,10 +14,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from gen2sm.registry import options
+
 __all__ = ["MATCHERS", "Matcher", "Matches", "to_uint8", "foreground", "on_mask"]
 
-#: matcher names accepted by :func:`gen2sm.matching.build_matcher` (the ``matcher=`` option of the elevation estimator)
-MATCHERS = ("sift", "loftr", "flow")
+#: the matchers' names: the options of the ``matcher`` config group (``gen2sm/configs/matcher/``), which
+#: :func:`gen2sm.matching.build_matcher` builds (the ``matcher`` setting of the elevation estimator and the initializer)
+MATCHERS = tuple(options("matcher"))
 
 
 @dataclasses.dataclass
@@ -98,7 +101,7 @@ def foreground(image_u8: np.ndarray, threshold: int = 245) -> np.ndarray:
 class Matcher(ABC):
     """Interface of a feature matcher (module docstring for the conventions)."""
 
-    #: the name under which :func:`build_matcher` knows this matcher
+    #: the option of the ``matcher`` config group that builds this matcher (:func:`gen2sm.matching.build_matcher`)
     name: str = "matcher"
 
     @abstractmethod
@@ -113,6 +116,6 @@ class Matcher(ABC):
             return m
         return m.select(on_mask(foreground(a, threshold), m.points0) & on_mask(foreground(b, threshold), m.points1))
 
-    def config(self) -> dict:
-        """JSON-serialisable settings (recorded in results)."""
+    def identity(self) -> dict:
+        """The settings that identify this matcher (JSON-serialisable; recorded in results)."""
         return {"name": self.name}

@@ -59,7 +59,7 @@ class FlowMatcher(Matcher):
             raise ValueError(f"preset must be one of {sorted(_PRESETS)}, got {preset!r}")
         self.stride, self.max_fb_error, self.min_coverage, self.preset = stride, float(max_fb_error), float(min_coverage), preset
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "stride": self.stride, "max_fb_error": self.max_fb_error,
                 "min_coverage": self.min_coverage, "preset": self.preset}
 

@@ -103,7 +103,7 @@ class LoFTRMatcher(Matcher):
         self.device = torch.device(device)
         self.net = net.eval().to(self.device)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "weights": Path(self.weights).name, "variant": self.variant, "size": self.size,
                 "threshold": self.threshold}
 

@@ -43,7 +43,7 @@ class SIFTMatcher(Matcher):
         self.contrast_threshold = float(contrast_threshold)
         self._sift = cv2.SIFT_create(nfeatures=self.max_features, contrastThreshold=self.contrast_threshold)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"name": self.name, "ratio": self.ratio, "max_features": self.max_features, "upscale": self.upscale,
                 "cross_check": self.cross_check, "contrast_threshold": self.contrast_threshold}
 

@@ -29,8 +29,8 @@ class UnionMatcher(Matcher):
         self.matchers = matchers
         self.name = "+".join(m.name for m in matchers)
 
-    def config(self) -> dict:
-        return {"name": self.name, "matchers": [m.config() for m in self.matchers]}
+    def identity(self) -> dict:
+        return {"name": self.name, "matchers": [m.identity() for m in self.matchers]}
 
     def match(self, image0: Any, image1: Any) -> Matches:
         """Every part's matches, in order; ``info`` merges the parts' and adds ``matches_by_part`` (name: count)."""

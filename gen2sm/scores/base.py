@@ -112,8 +112,8 @@ class Score(ABC):
     def objective(self, backbone: NovelViewBackbone, state: ReferenceState, query: View) -> Objective:
         """The objective for ``query`` against ``state``: its search stage (``.stage("refine")`` for refinement)."""
 
-    def config(self) -> dict:
-        """JSON-serialisable settings of this score, recorded in reference states and results."""
+    def identity(self) -> dict:
+        """The settings that identify this score (JSON-serialisable; recorded in reference states and results)."""
         return {}
 
 
@@ -132,7 +132,7 @@ class BackboneScore(Score):
         self.reference_input = reference_input
         self.seed = int(seed)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"reference_input": self.reference_input, "seed": self.seed}
 
     def rng(self, offset: int) -> torch.Generator:
@@ -161,7 +161,7 @@ class BackboneScore(Score):
             score=class_path(self),
             backbone=backbone.identity(),
             tensors=tensors,
-            info={**(info or {}), "config": self.config()},
+            info={**(info or {}), "config": self.identity()},
         )
 
     def encoded_reference(self, backbone: NovelViewBackbone, view: View, elevation: float) -> ReferenceState:

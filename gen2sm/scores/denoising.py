@@ -343,7 +343,7 @@ class DenoisingScore(BackboneScore):
         self.timestep_range = (float(timestep_range[0]), float(timestep_range[1]))
         stratified_timesteps(1, self.timestep_range)  # validates the range
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {
             "n_samples": self.n_samples,
             "n_samples_refine": self.n_samples_refine,

@@ -59,7 +59,7 @@ class GenerateMatchScore(BackboneScore):
             raise ValueError(f"guidance must be >= 1, got {guidance}")
         self.guidance = float(guidance)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {"steps": self.steps, "guidance": self.guidance, "reference_input": self.reference_input, "seed": self.seed}
 
     @property

@@ -82,9 +82,9 @@ class TwoSideScore(DenoisingScore):
         self.directions_refine = _check_direction(directions_refine, "directions_refine")
         self.encode_batch = int(encode_batch)
 
-    def config(self) -> dict:
+    def identity(self) -> dict:
         return {
-            **super().config(),
+            **super().identity(),
             "directions": self.directions,
             "directions_refine": self.directions_refine,
         }

@@ -28,7 +28,7 @@ from gen2sm._checks import as_float_tensor, check_elevation, check_finite
 
 __all__ = [
     "Bounds", "Candidate", "Evaluation", "SearchResult", "SearchStrategy", "SearchObjective", "Terms",
-    "as_search_objective", "autograd_value_and_grad",
+    "CallableObjective", "as_search_objective", "autograd_value_and_grad",
 ]
 
 #: which terms of an objective's sum to evaluate: all (``None``), a slice, or indices
@@ -90,8 +90,9 @@ def autograd_value_and_grad(
     return loss.detach(), grads[0], grads[1], grads[2]
 
 
-class _CallableObjective:
-    """A plain callable seen through the :class:`SearchObjective` protocol (see :func:`as_search_objective`)."""
+class CallableObjective:
+    """A plain callable seen through the :class:`SearchObjective` protocol (what :func:`as_search_objective`
+    makes of a function ``f(elevation, azimuth, d_radius, terms=...)``); the function is ``fn``."""
 
     def __init__(self, fn: Callable[..., Any]) -> None:
         self.fn = fn
@@ -142,7 +143,7 @@ def as_search_objective(objective: Any) -> SearchObjective:
         return objective
     if not callable(objective):
         raise ValueError(f"the objective must be callable as f(elevation, azimuth, d_radius, terms=...), got {type(objective).__name__}")
-    return _CallableObjective(objective)
+    return CallableObjective(objective)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -33,8 +33,8 @@ Which terms come first is the **view pruning** (``view_order``):
   back to ``"spread"``.
 
 Rows: a candidate on ``n`` terms costs ``n / N`` of the grid's rows for it. ``benchmarks/frontier.py``
-measures the rows and accuracy of its configurations (``search=halving``, ``search=halving_trust``)
-beside the presets'.
+measures the rows and accuracy of its configurations (``search=halving``, ``search=halving_trust``: its
+own config groups in ``benchmarks/configs``, added with ``extra_search_path``) beside the presets'.
 The result carries the other basins as :attr:`~gen2sm.search.SearchResult.alternatives` for a
 refinement that starts from several (:class:`gen2sm.search.TrustRegionRefine`); its ``loss`` is
 the sum over the last rung's terms.

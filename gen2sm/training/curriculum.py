@@ -84,7 +84,9 @@ class Curriculum(L.Callback):
         ci, ti = self.pairs["core_heldout"]
         sample_grid(module.backbone(), bank, ci[:6], ti[:6], self.run_dir / "samples" / f"step{step:06d}.png")
 
-    def _export(self, module: Any, folder: Path, extra: dict | None = None) -> None:
+    def export(self, module: Any, folder: Path, extra: dict | None = None) -> None:
+        """Write the module's EMA weights as a shipped-model folder (:func:`gen2sm.backbones.shipped.save_shipped`,
+        float16) with the training record, the last diagnostics, the score timestep range they give, and ``extra``."""
         info = {
             "training": {
                 "steps": int(module.global_step), "stage": self.stage,
@@ -117,7 +119,7 @@ class Curriculum(L.Callback):
             print(f"[step {step}] held-out objects: " + ", ".join(
                 f"t{t} gap {100 * g:.1f}% rank-1 {r:.2f}" for t, g, r in zip(h["timesteps"], h["gap"], h["rank1"])), flush=True)
         self._samples(module, step)
-        self._export(module, self.run_dir / "model")
+        self.export(module, self.run_dir / "model")
         if self.stage == 1 and step >= int(c.stage1_min_steps) and (gap_core >= float(c.target_gap) or step >= int(c.stage1_max_steps)):
             self.stage = 2
             self._apply_stage()

@@ -194,7 +194,7 @@ def main(config: str | os.PathLike, overrides: list[str] | None = None) -> Path:
     with open(run_dir / "diagnostics.jsonl", "a") as f:
         f.write(json.dumps(final) + "\n")
     out = Path(str(cfg.output))
-    curriculum._export(module, out, {"training_seconds_this_session": round(time.time() - started, 1)})
+    curriculum.export(module, out, {"training_seconds_this_session": round(time.time() - started, 1)})
     from gen2sm.training.report import loss_curve
 
     loss_curve(run_dir, out / "training.png")

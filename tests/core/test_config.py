@@ -140,8 +140,9 @@ def test_the_bounded_refinement_is_the_default_but_in_the_paper_preset():
         assert isinstance(trust, TrustRegionRefine) and trust.starts == 2 and trust.term_stride == 2
         assert grid.keep == 2 and grid.azimuth_rounds == ((-30.0, -15.0, 15.0, 30.0),)
         assert cfg.upright == "image"
-    # search=halving_trust halves its coarse candidates over the views, then refines within the bounds
-    halving, trust = instantiate_node(compose("light", ["search=halving_trust"]), "search", SearchStrategy).strategies
+    # search=halving_trust (a benchmark config) halves its coarse candidates over the views, then refines within the bounds
+    bench = os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "configs")
+    halving, trust = instantiate_node(compose("light", ["search=halving_trust"], [bench]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and isinstance(trust, TrustRegionRefine) and trust.term_stride == 4
     # the light preset: the official grid with its final elevation round on 16 views, then the trust region
     light = compose("light")

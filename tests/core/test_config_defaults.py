@@ -8,6 +8,7 @@ configs are composed without a preset (``compose(None)``): what ``gen2sm.yaml`` 
 """
 
 import inspect
+from pathlib import Path
 
 import pytest
 import torch
@@ -28,7 +29,6 @@ HOMES = {
     "gen2sm.scores.GenerateMatchScore": "score=generate_match",
     "gen2sm.search.Chain": "search=grid_trust",
     "gen2sm.search.GridSearch": "search=grid",
-    "gen2sm.search.HalvingGridSearch": "search=halving",
     "gen2sm.search.TrustRegionRefine": "search=grid_trust",
     "gen2sm.search.SGDRefine": "search=grid_sgd",
     "gen2sm.search.CMASearch": "search=cma_sgd",
@@ -41,13 +41,19 @@ HOMES = {
     "gen2sm.generators.zero123plus.Zero123PlusGenerator.random": "generator=zero123plus_tiny_random",
     "gen2sm.generators.sv3d.SV3DGenerator.from_pretrained": "generator=sv3d",
     "gen2sm.generators.sv3d.SV3DGenerator.random": "generator=sv3d_tiny_random",
+    "gen2sm.masks.GrabCutMasker": "masker=grabcut",
+    "gen2sm.masks.RembgMasker": "masker=rembg",
 }
+#: the classes of the benchmarks' own configs (benchmarks/configs, composed with it on the search path)
+BENCHMARK_HOMES = {"gen2sm.search.HalvingGridSearch": "search=halving"}
+BENCHMARK_CONFIGS = Path(__file__).resolve().parents[2] / "benchmarks" / "configs"
 #: nodes with a mandatory value, and what the test sets it to
 REQUIRED = {"backbone=oracle": ["backbone.mesh=duck"]}
 
 
 def _compose(option: str) -> DictConfig:
-    return compose(None, [option, *REQUIRED.get(option, [])])
+    extra = [BENCHMARK_CONFIGS] if option in BENCHMARK_HOMES.values() else []
+    return compose(None, [option, *REQUIRED.get(option, [])], extra)
 
 
 def _nodes(node, path=()):
@@ -60,7 +66,7 @@ def _nodes(node, path=()):
 
 
 def _every_option():
-    for group in ("backbone", "generator", "score", "search", "elevation", "roll"):
+    for group in ("backbone", "generator", "score", "search", "elevation", "roll", "masker"):
         for name in available(group):
             yield f"{group}={name}"
 
@@ -105,12 +111,10 @@ def _plain(v):
 
 
 def _state(obj) -> dict:
-    """The settings an object keeps (plain values; a member with a ``config()`` by its config)."""
+    """The settings an object keeps (plain values; a member with an ``identity()`` by its identity)."""
     out = {}
     for k, v in vars(obj).items():
-        if hasattr(v, "config") and callable(v.config):
-            out[k] = v.config()
-        elif hasattr(v, "identity") and callable(v.identity):  # a generator
+        if hasattr(v, "identity") and callable(v.identity):  # a generator, a matcher
             out[k] = v.identity()
         elif isinstance(v, (bool, int, float, str, tuple, list, dict, type(None))):
             out[k] = _plain(v)
@@ -126,7 +130,7 @@ def test_every_configured_class_has_a_home_option():
     assert set(HOMES.values()) <= set(_every_option())
 
 
-@pytest.mark.parametrize("target,option", sorted(HOMES.items()))
+@pytest.mark.parametrize("target,option", sorted({**HOMES, **BENCHMARK_HOMES}.items()))
 def test_the_home_option_sets_the_constructor_defaults(target, option):
     cfg = OmegaConf.to_container(_compose(option), resolve=True)
     nodes = [n for _, n in _nodes(cfg[option.split("=")[0]]) if n["_target_"] == target]
@@ -145,18 +149,20 @@ def test_the_home_option_sets_the_constructor_defaults(target, option):
 
 @pytest.mark.parametrize("option", ["score=two_side", "score=one_side", "score=generate_match", "elevation=given",
                                     "elevation=one2345", "roll=grid", "search=grid", "search=grid_trust", "search=grid_sgd",
-                                    "search=cma_sgd", "generator=backbone"])
+                                    "search=cma_sgd", "generator=backbone", "masker=grabcut"])
 def test_objects_built_by_their_home_option_equal_the_default_objects(option):
     """Beyond the signatures: what the constructors make of their defaults (e.g. ``generation=None``)."""
     group = option.split("=")[0]
     cfg = _compose(option)
     from gen2sm.elevation import ElevationEstimator
     from gen2sm.generators import Generator
+    from gen2sm.masks import Masker
     from gen2sm.scores.base import Score
     from gen2sm.search.base import SearchStrategy
     from gen2sm.search.roll import RollSearch
 
-    kind = {"generator": Generator, "score": Score, "search": SearchStrategy, "elevation": ElevationEstimator, "roll": RollSearch}[group]
+    kind = {"generator": Generator, "score": Score, "search": SearchStrategy, "elevation": ElevationEstimator, "roll": RollSearch,
+            "masker": Masker}[group]
     built = instantiate_node(cfg, group, kind)
     members = built.strategies if group == "search" else [built]
     for member in members:
@@ -164,6 +170,19 @@ def test_objects_built_by_their_home_option_equal_the_default_objects(option):
         if HOMES.get(path) != option:
             continue  # a member whose home is another option (grid_trust's grid, grid_sgd's grid)
         assert _state(member) == _state(type(member)()), f"{option}: {type(member).__name__}"
+
+
+@pytest.mark.parametrize("name", ["sift", "loftr", "flow"])
+def test_each_matcher_option_sets_its_constructor_defaults(name):
+    """The matcher group is built by name (:func:`gen2sm.registry.build`), not chosen at the top: each option is the
+    home of its class."""
+    from gen2sm.registry import option_settings
+
+    settings = option_settings("matcher", name)
+    target = _target(settings.pop("_target_"))
+    defaults = _signature_defaults(target)
+    assert target.name == name and set(settings) == set(defaults), name
+    assert {k: _plain(v) for k, v in settings.items()} == {k: _plain(defaults[k]) for k in settings}
 
 
 def test_the_estimator_defaults_are_the_composed_ones():

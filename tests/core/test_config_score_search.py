@@ -123,5 +123,5 @@ def test_every_top_level_knob_is_read_by_something():
     read_by_the_estimator = {"upright", "progress", "bounds", "score_at_pose"}  # Gen2SM.from_config
     for preset in (None, "paper", "light", "fast", "demo"):
         cfg = compose(preset)
-        knobs = {k for k in cfg if k not in ("backbone", "score", "search", "elevation", "roll", "initializer")}
+        knobs = {k for k in cfg if k not in ("backbone", "score", "search", "elevation", "roll", "initializer", "masker")}
         assert knobs <= interpolated | read_by_the_estimator, (preset, knobs - interpolated - read_by_the_estimator)

@@ -68,6 +68,38 @@ def test_the_protocol_picks_repeats_by_the_detected_layout_and_takes_loftr_weigh
         get_protocol("paper", kind="gso", loftr_weights=tmp_path / "none.ckpt")
     with pytest.raises(ValueError, match="unknown protocol 'e2vg'"):
         get_protocol("e2vg")
+    from gen2sm.config import available
+    from gen2sm.eval.protocol import PROTOCOLS
+
+    assert PROTOCOLS == tuple(available("protocol")) == ("paper",)
+
+
+#: the overrides ``--protocol paper`` composed its estimator from while its fixed settings were written as override
+#: strings (the known answer: its config, gen2sm/configs/protocol/paper.yaml, must compose the same)
+KNOWN_PAPER_OVERRIDES = [
+    "elevation=one2345", "elevation.search=official", "elevation.steps=75", "elevation.step_spacing=ldm",
+    "elevation.guidance=3.0", "elevation.eta=1.0", "elevation.repeats={repeats}", "elevation.offset=10.0",
+    "elevation.drop=repeats", "elevation.min_matches=1", "elevation.translation=hypothesis", "elevation.use_image=false",
+    "elevation.focal=1.09375", "elevation.fallback=45.0",
+]
+KNOWN_SIFT = ["elevation.matcher=sift"]
+KNOWN_LOFTR = ["elevation.matcher=loftr", "elevation.matcher_weights={weights}", "elevation.matcher_options={{variant:indoor_new,size:480}}"]
+
+
+@pytest.mark.parametrize("preset, kind, repeats, loftr", [("paper", "gso", 10, False), ("paper", "navi", 5, True),
+                                                          ("paper", "other", 8, False), ("light", "gso", 10, True)])
+def test_the_protocol_config_composes_what_the_override_strings_composed(tmp_path, preset, kind, repeats, loftr):
+    from omegaconf import OmegaConf
+
+    weights = tmp_path / "indoor_ds_new.ckpt"
+    weights.write_bytes(b"x")
+    p = get_protocol("paper", kind=kind, loftr_weights=weights if loftr else None)
+    assert p.overrides[:2] == ("+protocol=paper", f"elevation.repeats={repeats}")  # the config, then the dataset's repeats
+    known = [o.format(repeats=repeats, weights=weights.resolve()) for o in KNOWN_PAPER_OVERRIDES + (KNOWN_LOFTR if loftr else KNOWN_SIFT)]
+    for user in ([], ["elevation.repeats=1", "elevation.fallback=30.0", "backbone=tiny_random"]):  # the user's win, as before
+        now, before = compose(preset, [*p.overrides, *user]), compose(preset, [*known, *user])
+        assert OmegaConf.to_container(now) == OmegaConf.to_container(before)
+        assert OmegaConf.to_yaml(now.elevation) == OmegaConf.to_yaml(before.elevation)
 
 
 def test_the_protocol_table_covers_every_setting_the_authors_evaluation_touches():
@@ -105,10 +137,13 @@ def test_the_docs_protocol_table_is_generated_from_the_package():
                  *(p.read_text(encoding="utf-8") for p in (root / "docs").rglob("*.md"))]:
         assert "| elevation fine window |" not in text, "a hand-kept copy of the protocol table: use the marker"
     settings = hook.render("protocol-settings")
-    for kind in ("gso", "navi", "other"):
-        for override in get_protocol("paper", kind=kind).overrides:
-            key, _, value = override.partition("=")
-            assert f"| `{key}` |" in settings and f"`{value}`" in settings
+    import yaml
+
+    paper = yaml.safe_load((root / "gen2sm" / "configs" / "protocol" / "paper.yaml").read_text())
+    for key in paper["elevation"]:  # every setting of the protocol's config, and the group it chooses
+        assert f"| `elevation.{key}` |" in settings
+    assert "| `elevation` | `given` | `one2345` | `one2345` | `one2345` |" in settings
+    assert "| `elevation.search` | `grid` | `official` | `official` | `official` |" in settings
     assert "| `elevation.repeats` | `4` | `10` | `5` | `8` |" in settings  # one2345.yaml's default, then GSO, NAVI, other
 
 

@@ -356,6 +356,8 @@ def test_configs_name_their_loader_and_folder(name, fn):
 def test_the_tiny_config_instantiates():
     from hydra.utils import instantiate
 
-    node = OmegaConf.merge({"seed": 0, "g": OmegaConf.load(CONFIGS / "zero123plus_tiny_random.yaml")})
-    g = instantiate(node.g, steps=1)
+    from gen2sm.config import compose
+
+    node = compose(None, ["generator=zero123plus_tiny_random", "seed=0"])  # its settings include generator/base/zero123plus.yaml
+    g = instantiate(node.generator, steps=1)
     assert isinstance(g, Zero123PlusGenerator) and g.steps == 1 and g.identity()["source"] == "random:tiny:0"

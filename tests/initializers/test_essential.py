@@ -33,7 +33,7 @@ class _ExactMatcher(Matcher):
     def match_foreground(self, image0, image1, threshold=245):
         return self.match(image0, image1)
 
-    def config(self):
+    def identity(self):
         return {"name": self.name}
 
 

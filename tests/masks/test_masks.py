@@ -132,7 +132,7 @@ def test_grabcut_keeps_a_clean_whole_object_over_a_part_a_tight_box_cut_off():
     for bad in ({"clean": 1.5}, {"part_share": 0.0}, {"part_area": 2.0}):
         with pytest.raises(ValueError):
             GrabCutMasker(**bad)
-    assert GrabCutMasker().config()["clean"] == 0.8
+    assert GrabCutMasker().identity()["clean"] == 0.8
 
 
 def test_separation_scores_a_mask_by_its_surroundings():
@@ -281,3 +281,107 @@ def test_cli_save_masks_writes_the_masks_used(tmp_path, capsys):
         saved = np.asarray(Image.open(tmp_path / "masks" / f"{name}_mask.png"))
         assert saved.dtype == np.uint8 and saved.shape == truth.shape and set(np.unique(saved)) <= {0, 255}
         assert _iou(saved == 255, truth) > 0.8
+
+
+# -- the masker config group -----------------------------------------------------------------------------------
+
+
+def _stand_in_rembg(monkeypatch, mask):
+    """rembg and onnxruntime as stand-ins: one session class named ``u2net`` whose sessions record the model file
+    they were made to read (rembg's own ``download_models`` would download: here it fails)."""
+    import sys
+    import types
+
+    made = []
+
+    class U2netSession:
+        def __init__(self, model_name, sess_opts, *args, **kwargs):
+            self.model_name, self.path, self.calls = model_name, self.download_models(*args, **kwargs), 0
+            made.append(self)
+
+        @classmethod
+        def download_models(cls, *args, **kwargs):
+            raise AssertionError("rembg would download or look in its home folder")
+
+        @classmethod
+        def name(cls, *args, **kwargs):
+            return "u2net"
+
+        def predict(self, image):
+            self.calls += 1
+            return [Image.fromarray((mask * 200).astype(np.uint8), mode="L")]
+
+    class SessionOptions:
+        inter_op_num_threads = intra_op_num_threads = 0
+
+    rembg, sessions, ort = types.ModuleType("rembg"), types.ModuleType("rembg.sessions"), types.ModuleType("onnxruntime")
+    sessions.sessions_class, rembg.sessions, ort.SessionOptions = [U2netSession], sessions, SessionOptions
+    for name, module in (("rembg", rembg), ("rembg.sessions", sessions), ("onnxruntime", ort)):
+        monkeypatch.setitem(sys.modules, name, module)
+    return made
+
+
+def test_the_masker_group_builds_rembg_from_its_model_file_and_changes_no_environment(tmp_path, monkeypatch):
+    from gen2sm.config import compose, instantiate_node
+    from gen2sm.masks import Masker
+
+    truth = _disc(64, 64, 30, 34, 14)
+    made = _stand_in_rembg(monkeypatch, truth)
+    model = tmp_path / "u2net.onnx"
+    model.write_bytes(b"onnx")
+    environment = dict(os.environ)
+    masker = instantiate_node(compose(None, ["masker=rembg", f"masker.model_path={model}", "masker.threshold=0.5"]), "masker", Masker)
+    assert isinstance(masker, RembgMasker) and masker.identity() == {"name": "rembg", "model": "u2net.onnx", "threshold": 0.5}
+    assert len(made) == 1 and made[0].model_name == "u2net" and made[0].path == str(model.resolve())  # that very file
+    assert dict(os.environ) == environment  # no U2NET_HOME (nor anything else) set for the process
+    view = load_view(np.zeros((64, 64, 3), np.uint8), mask="auto", masker=masker)  # "auto": the configured masker
+    assert view.original["mask_method"] == "rembg" and np.array_equal(view.original["mask"], truth)
+    assert load_view(np.zeros((64, 64, 3), np.uint8), masker=masker).original["mask_method"] == "rembg"  # the default's fallback too
+    other = tmp_path / "mystery.onnx"
+    other.write_bytes(b"onnx")
+    with pytest.raises(ValueError, match="rembg knows no model 'mystery'"):
+        RembgMasker(model_path=other)
+    with pytest.raises(ValueError, match="needs model_path"):  # masker=rembg without its file
+        instantiate_node(compose(None, ["masker=rembg"]), "masker", Masker)
+    with pytest.raises(ValueError, match="masker must be a gen2sm.masks.Masker"):
+        load_view(np.zeros((64, 64, 3), np.uint8), mask="auto", masker="rembg")
+
+
+def test_the_default_masker_is_grabcut_with_its_defaults_everywhere():
+    from gen2sm.config import compose, instantiate_node
+    from gen2sm.masks import MASKERS, Masker
+
+    assert MASKERS == ("grabcut", "rembg")
+    configured = instantiate_node(compose(None), "masker", Masker)  # masker=grabcut, the primary config's default
+    for built in (configured, build_masker("grabcut"), build_masker()):
+        assert type(built) is GrabCutMasker and built.identity() == GrabCutMasker().identity()
+    assert build_masker("grabcut", iterations=3).identity()["iterations"] == 3
+    (img, _, _), _ = _composited([910020])
+    masks = [load_view(img, mask="auto", masker=m).original["mask"] for m in (None, configured)]
+    assert np.array_equal(masks[0], masks[1]) and np.array_equal(masks[0], GrabCutMasker()(img))  # bit-identical
+
+
+def test_the_estimator_keeps_the_configured_masker():
+    from gen2sm import Gen2SM
+
+    est = Gen2SM.from_config("fast", ["backbone=tiny_random", "masker=grabcut", "masker.iterations=2"])
+    assert isinstance(est.masker, GrabCutMasker) and est.masker.iterations == 2
+    mine = GrabCutMasker(iterations=3)
+    assert Gen2SM.from_config("fast", ["backbone=tiny_random"], masker=mine).masker is mine
+
+
+def test_cli_ref_mask_auto_uses_the_configured_masker(tmp_path, monkeypatch, capsys):
+    from gen2sm.cli import main
+
+    made = _stand_in_rembg(monkeypatch, _disc(96, 96, 48, 48, 20))
+    model = tmp_path / "u2net.onnx"
+    model.write_bytes(b"onnx")
+    rng = np.random.default_rng(6)
+    for name in ("ref", "query"):
+        Image.fromarray((rng.random((96, 96, 3)) * 255).astype(np.uint8)).save(tmp_path / f"{name}.png")
+    # backbone=zero123_xl with a path that does not exist: the images are masked (and said so) before it fails
+    rc = main(["estimate", str(tmp_path / "ref.png"), str(tmp_path / "query.png"), "--ref-mask", "auto", "--query-mask", "auto",
+               "--ref-elevation", "30", "masker=rembg", f"masker.model_path={model}", "backbone=zero123_xl", "backbone.path=/nonexistent"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "ref.png: mask from rembg" in err and "query.png: mask from rembg" in err
+    assert len(made) == 1 and made[0].calls == 2  # one session, both images

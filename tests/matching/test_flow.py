@@ -74,7 +74,7 @@ def test_union_concatenates_its_parts_in_order():
     s, f, u = SIFTMatcher().match(img, shifted), FlowMatcher(stride=8).match(img, shifted), union.match(img, shifted)
     assert len(u) == len(s) + len(f)
     np.testing.assert_array_equal(u.points0, np.concatenate([s.points0, f.points0]))
-    assert union.config()["matchers"][1]["stride"] == 8
+    assert union.identity()["matchers"][1]["stride"] == 8
     # the parts' info merged, with the count each part gave; a selection and the swap keep it
     assert u.info == {"flow_coverage": f.info["flow_coverage"], "matches_by_part": {"sift": len(s), "flow": len(f)}}
     assert u.select(np.zeros(len(u), bool)).info == u.info == u.swapped().info and u.info["flow_coverage"] > 0.5

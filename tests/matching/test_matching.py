@@ -96,3 +96,33 @@ def test_loftr_runs_on_random_weights_saved_to_a_file(tmp_path):
     st = tmp_path / "loftr.safetensors"
     save_file({k: v.contiguous() for k, v in state.items()}, str(st))
     assert isinstance(build_matcher("loftr", weights=st, variant="outdoor", size=64).match(_texture(), _texture()), Matches)
+
+
+def test_one_registry_the_matcher_config_group(tmp_path):
+    """The matchers are the options of the ``matcher`` config group, built with their settings there; the
+    elevation estimator's and the initializer's ``matcher`` settings (a name, or names joined by ``+``) go
+    through it."""
+    from gen2sm.config import available, compose, instantiate_node
+    from gen2sm.elevation import ElevationEstimator
+    from gen2sm.initializers import Initializer
+    from gen2sm.matching import MATCHERS, FlowMatcher, Matcher, UnionMatcher
+    from gen2sm.registry import build, option_settings
+
+    assert MATCHERS == tuple(available("matcher")) == ("flow", "loftr", "sift")
+    for name, cls in (("sift", SIFTMatcher), ("flow", FlowMatcher)):
+        built = build_matcher(name)
+        assert type(built) is cls and built.name == name and built.identity() == cls().identity()
+        assert option_settings("matcher", name)["_target_"] == f"gen2sm.matching.{cls.__name__}"
+    assert build_matcher("sift", ratio=0.8).ratio == 0.8 and build("matcher", "sift", Matcher).ratio == 0.75
+    with pytest.raises(ValueError, match="needs a weights file"):  # loftr=: its settings need the file
+        build_matcher("loftr")
+    # initializer.matcher=sift+flow (the default) and =sift, elevation.matcher=sift and =loftr, through the registry
+    union = instantiate_node(compose(None, ["initializer=essential", "initializer.matcher=sift+flow"]), "initializer", Initializer).matcher
+    assert isinstance(union, UnionMatcher) and [type(m) for m in union.matchers] == [SIFTMatcher, FlowMatcher]
+    assert union.identity() == {"name": "sift+flow", "matchers": [SIFTMatcher().identity(), FlowMatcher().identity()]}
+    sift = instantiate_node(compose(None, ["initializer=essential", "initializer.matcher=sift"]), "initializer", Initializer).matcher
+    assert type(sift) is SIFTMatcher and sift.identity() == SIFTMatcher().identity()
+    elevation = instantiate_node(compose(None, ["elevation=one2345", "elevation.matcher=sift"]), "elevation", ElevationEstimator)
+    assert type(elevation.matcher) is SIFTMatcher and elevation.identity()["matcher"] == SIFTMatcher().identity()
+    with pytest.raises(ValueError, match="unknown matcher 'orb'"):
+        instantiate_node(compose(None, ["elevation=one2345", "elevation.matcher=orb"]), "elevation", ElevationEstimator)

@@ -142,7 +142,7 @@ def test_denoising_score_settings_and_samples():
     n2, t2 = s.samples(bb, "refine")
     assert n1.shape == (2, 4, 2, 2) and t1.tolist() == [400, 415] and t2.tolist() == [400, 407, 415, 422]
     assert torch.equal(s.samples(bb, "search")[0], n1) and not torch.equal(n2[:2], n1)  # fixed, and one stream per stage
-    assert s.config() == {"n_samples": 2, "n_samples_refine": 4, "timestep_range": [0.4, 0.43], "reference_input": "generation", "seed": 5}
+    assert s.identity() == {"n_samples": 2, "n_samples_refine": 4, "timestep_range": [0.4, 0.43], "reference_input": "generation", "seed": 5}
     with pytest.raises(ValueError, match="purpose"):
         s.samples(bb, "polish")
     for bad in ({"n_samples": 0}, {"n_samples": 2.0}, {"chunk_rows": True}, {"reference_input": "thumbnail"}):

@@ -31,7 +31,7 @@ def test_a_state_without_intermediate_views():
     bb = ToyBackbone()
     state = OneSideScore().prepare_reference(bb, toy_view(30.0, 40.0), 30.0)
     assert state.views is None and state.n_views == 0
-    assert set(state.tensors) == {"reference.cond.viewpoint"} and state.info == {"config": OneSideScore().config()}
+    assert set(state.tensors) == {"reference.cond.viewpoint"} and state.info == {"config": OneSideScore().identity()}
 
 
 def test_generate_at_absolute_viewpoints_gives_the_deltas():

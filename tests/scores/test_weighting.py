@@ -20,7 +20,7 @@ def test_x0_weighting_scales_each_timestep_by_its_inverse_snr(cls):
     loss_x0 = x0_score.objective(bb, x0_score.prepare_reference(bb, ref, 30.0), query)(el, az)
     ab = float(bb.alphas_cumprod[400])
     torch.testing.assert_close(loss_x0, loss_eps * (1 - ab) / ab)
-    assert x0_score.config()["weighting"] == "x0" and "weighting" not in eps_score.config()
+    assert x0_score.identity()["weighting"] == "x0" and "weighting" not in eps_score.identity()
     w = x0_score.sample_weights(bb, torch.tensor([400, 415]))
     torch.testing.assert_close(w, (1 - bb.alphas_cumprod[[400, 415]]) / bb.alphas_cumprod[[400, 415]])
     assert eps_score.sample_weights(bb, torch.tensor([400])) is None

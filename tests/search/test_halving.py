@@ -1,5 +1,7 @@
 """Successive halving over the coarse grid with view pruning: rungs, term bookkeeping, basins, bad input."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from _toy import Quadratic
@@ -159,11 +161,16 @@ def test_bad_settings_are_refused(kwargs, match):
         HalvingGridSearch(**kwargs)
 
 
+#: the benchmarks' config groups, where the halving searches live (benchmarks/frontier.py adds them to the search path)
+BENCHMARK_CONFIGS = Path(__file__).resolve().parents[2] / "benchmarks" / "configs"
+
+
 def test_presets_light_and_fast_compose():
     from gen2sm.config import compose, instantiate_node
     from gen2sm.search import SearchStrategy, TrustRegionRefine
 
-    halving, trust = instantiate_node(compose("fast", ["backbone=tiny_random", "search=halving_trust"]), "search", SearchStrategy).strategies
+    halving, trust = instantiate_node(compose("fast", ["backbone=tiny_random", "search=halving_trust"], [BENCHMARK_CONFIGS]), "search",
+                                      SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and halving.rungs == (4, 8, 16) and isinstance(trust, TrustRegionRefine)
     light = compose("light", ["backbone=tiny_random"])  # the fast preset's search on 16 views
     grid, trust = instantiate_node(light, "search", SearchStrategy).strategies
@@ -173,9 +180,9 @@ def test_presets_light_and_fast_compose():
     grid, trust = instantiate_node(fast, "search", SearchStrategy).strategies
     assert isinstance(grid, GridSearch) and grid.final_elevation_offsets == (-15.0, 15.0) and fast.n_views == 6 and fast.n_samples == 1
     assert isinstance(trust, TrustRegionRefine) and trust.iterations == 6 and trust.starts == 1 and trust.term_stride == 2
-    (grid,) = instantiate_node(compose("fast", ["search=grid_fast"]), "search", SearchStrategy).strategies
+    (grid,) = instantiate_node(compose("fast", ["search=grid_fast"], [BENCHMARK_CONFIGS]), "search", SearchStrategy).strategies
     assert grid.final_elevation_offsets == ()  # the fast preset before its final elevation round
-    (halving,) = instantiate_node(compose("fast", ["search=halving"]), "search", SearchStrategy).strategies
+    (halving,) = instantiate_node(compose("fast", ["search=halving"], [BENCHMARK_CONFIGS]), "search", SearchStrategy).strategies
     assert isinstance(halving, HalvingGridSearch) and halving.decide_terms == 20
 
 

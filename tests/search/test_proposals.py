@@ -1,6 +1,7 @@
 """An initializer's proposals in the search: added to the grid's coarse round, or the grid skipped when confident."""
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -77,7 +78,8 @@ def test_the_estimator_records_proposals_and_refusals_and_refuses_a_search_witho
     from gen2sm.data.synthetic import Renderer, load_mesh, save_render
 
     with pytest.raises(ValueError, match="does not evaluate an initializer's proposals"):
-        Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "search=halving_trust"])
+        Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "search=halving_trust"],
+                           extra_search_path=[Path(__file__).resolve().parents[2] / "benchmarks" / "configs"])
     est = Gen2SM.from_config("fast", ["backbone=tiny_random", "initializer=essential", "n_views=2", "progress=false"])
     with Renderer(load_mesh("procedural:3"), size=64) as r:
         save_render(r.render(30.0, 0.0), tmp_path / "ref.png")

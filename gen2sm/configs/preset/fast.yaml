@@ -4,7 +4,7 @@
 # the official grid with its final elevation round, then 6 trust-region tries on every other view
 # (search=grid_fast_trust). About 5% of the paper preset's rows per query; rows and accuracy beside paper
 # and light in benchmarks/frontier.py (the grid alone, search=grid, and the grid without its final
-# elevation round, search=grid_fast, are its rows "grid 6 views" and "grid_fast 6 views" there).
+# elevation round, the benchmark's search=grid_fast, are its rows "grid 6 views" and "grid_fast 6 views" there).
 defaults:
   - override /search: grid_fast_trust
 n_views: 6

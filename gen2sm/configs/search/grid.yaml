@@ -1,7 +1,5 @@
 # Official coarse-to-fine grid only (no refinement).
+defaults:
+  - stage/grid@strategies.grid   # the grid stage (search/stage/grid.yaml)
+  - _self_
 _target_: gen2sm.search.Chain
-strategies:
-  grid:
-    _target_: gen2sm.search.GridSearch
-    skip_when_confident: null   # an initializer's first proposal at least this confident: start from it, no coarse grid
-    schedule: official

@@ -3,14 +3,8 @@
 # (adding the views nearest the best candidate), azimuth rounds +-15 then +-5 in the 2 best azimuth
 # basins on those 8, and the 2 basins' ends compared on 20 views (the decision a near-symmetric object
 # makes hard); the elevation stays the given one. About 4% of the paper preset's rows (benchmarks/frontier.py).
+# A benchmark config (benchmarks/frontier.py adds benchmarks/configs to the search path).
+defaults:
+  - stage/halving@strategies.halving   # the halving stage (benchmarks/configs/search/stage/halving.yaml)
+  - _self_
 _target_: gen2sm.search.Chain
-strategies:
-  halving:
-    _target_: gen2sm.search.HalvingGridSearch
-    schedule: official
-    rungs: [3, 8]
-    keep: [6]
-    basins: 2
-    separation: 60.0
-    view_order: nearest
-    decide_terms: 20

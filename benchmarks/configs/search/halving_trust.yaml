@@ -4,30 +4,19 @@
 # nearest the best candidate), the official azimuth rounds in the 2 best azimuth
 # basins on those 16, the official final elevation round; then 8 trust-region tries on every 4th view from the
 # best and the other basin. About 14% of the paper preset's rows (benchmarks/frontier.py).
+# A benchmark config (benchmarks/frontier.py adds benchmarks/configs to the search path).
+defaults:
+  - stage/halving@strategies.halving   # the halving stage (benchmarks/configs/search/stage/halving.yaml)
+  - stage/trust@strategies.trust       # gen2sm's trust-region stage (gen2sm/configs/search/stage/trust.yaml)
+  - _self_
 _target_: gen2sm.search.Chain
 strategies:
   halving:
-    _target_: gen2sm.search.HalvingGridSearch
-    schedule: official
     rungs: [4, 8, 16]
     keep: [8, 4]
-    basins: 2
-    separation: 60.0
-    view_order: nearest
     azimuth_rounds: [[-30.0, -15.0, 15.0, 30.0], [-10.0, -5.0, 5.0, 10.0]]   # the official rounds
     decide_terms: null   # the trust region's two starts make the decision between basins
     final_elevation_offsets: [-15.0, 15.0]   # the official final elevation round
   trust:
-    _target_: gen2sm.search.TrustRegionRefine
     iterations: 8
-    step: 4.0
-    min_step: 0.05
-    max_step: 8.0
-    grow: 2.0
-    shrink: 0.25
-    starts: 2
     term_stride: 4
-    alternative_ratio: 4.0
-    sphere_metric: true
-    reset_cos: 1.0
-    settle: 0.0   # early stop after two tries in a row with steps under this many degrees (0: never)
