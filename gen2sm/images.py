@@ -690,6 +690,12 @@ def load_view(
     look = _look_at(rgb, m, Km, margin=margin, exact=exact_look_at, size=size, roll=roll, name=label)
     if "pose" in meta_all:
         meta_all["looked_at_viewpoint"] = _looked_at_viewpoint(meta_all["pose"], look.rect @ geometry.rotation_z(roll))
+    return _view_of(look, size, elevation=elevation, meta=meta_all, name=label, roll=roll, original=original)
+
+
+def _view_of(look: LookAt, size: int, **fields: Any) -> View:
+    """The :class:`View` of a look-at warp: the score and generation images and the mask at ``size``,
+    the cameras of ``look``; ``fields`` are the View's other fields (elevation, meta, name, roll, original)."""
     out_mask = cv2.resize(look.warp_mask, (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
     return View(
         image=score_image(look.warp, size),
@@ -698,12 +704,8 @@ def load_view(
         K=torch.from_numpy(look.K_source.copy()),
         rect=look.rect,
         bbox=look.bbox,
-        elevation=elevation,
-        meta=meta_all,
-        name=label,
         image_K=torch.from_numpy(look.K),
-        roll=roll,
-        original=original,
+        **fields,
     )
 
 

@@ -197,6 +197,33 @@ class HalvingGridSearch(SearchStrategy):
             left = [i for i in left if i not in set(take)]
         return order
 
+    def _distinct_basins(self, ranked: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        """Up to ``basins`` points of ``ranked`` (best first), each at least ``separation`` degrees of azimuth from the others kept."""
+        basins: list[tuple[float, float]] = []
+        for p in ranked:
+            if len(basins) >= self.basins:
+                break
+            if all(azimuth_gap(p[1], b[1]) >= self.separation for b in basins):
+                basins.append(p)
+        return basins
+
+    def _decide_order(self, objective: Any, order: list[int], last: int, ends: list[tuple[float, float]],
+                      n_terms: int) -> tuple[list[int], int]:
+        """``(order, depth)`` with more terms where the basins' ends are decided: up to ``decide_terms``
+        terms, taken in turn nearest each end (so no basin is judged on views chosen for another)."""
+        upto = min(self.decide_terms, n_terms)
+        used = set(order[:last])
+        viewpoints = getattr(objective, "term_viewpoints", None)
+        lists = [[i for i in (order if viewpoints is None else nearest_terms(viewpoints, *e)) if i not in used] for e in ends]
+        extra: list[int] = []
+        while len(extra) < upto - last and any(lists):
+            for lst in lists:
+                while lst and lst[0] in extra:
+                    lst.pop(0)
+                if lst and len(extra) < upto - last:
+                    extra.append(lst.pop(0))
+        return order[:last] + extra + [i for i in order[last:] if i not in set(extra)], last + len(extra)
+
     # -- run ---------------------------------------------------------------------------------------
     def run(self, objective: SearchObjective | Any, init: Candidate, bounds: Bounds = Bounds(), progress: bool = False) -> SearchResult:
         objective = self.stage_of(objective, self.purpose)
@@ -248,12 +275,7 @@ class HalvingGridSearch(SearchStrategy):
             evaluate(survivors, rungs[r], f"halving:rung{r}")
             bar.update()
         last = rungs[-1]
-        basins: list[tuple[float, float]] = []
-        for p in ranked(last):
-            if len(basins) >= self.basins:
-                break
-            if all(azimuth_gap(p[1], b[1]) >= self.separation for b in basins):
-                basins.append(p)
+        basins = self._distinct_basins(ranked(last))
 
         def best_near(b: tuple[float, float]) -> tuple[float, float]:
             """The best point at depth ``last`` at ``b``'s elevation within ``separation / 2`` of its azimuth."""
@@ -266,21 +288,7 @@ class HalvingGridSearch(SearchStrategy):
             bar.update()
         ends = [best_near(b) for b in basins]
         if self.decide_terms is not None and len(ends) > 1 and self.decide_terms > last:
-            # more rows where they decide: the basins' ends compared on more views, taken in turn
-            # nearest each end (so no basin is judged on views chosen for another)
-            upto = min(self.decide_terms, n_terms)
-            used = set(order[:last])
-            viewpoints = getattr(objective, "term_viewpoints", None)
-            lists = [[i for i in (order if viewpoints is None else nearest_terms(viewpoints, *e)) if i not in used] for e in ends]
-            extra: list[int] = []
-            while len(extra) < upto - last and any(lists):
-                for lst in lists:
-                    while lst and lst[0] in extra:
-                        lst.pop(0)
-                    if lst and len(extra) < upto - last:
-                        extra.append(lst.pop(0))
-            order = order[:last] + extra + [i for i in order[last:] if i not in set(extra)]
-            last = last + len(extra)
+            order, last = self._decide_order(objective, order, last, ends, n_terms)
             evaluate(ends, last, "halving:decide")
         best = min(ends, key=lambda p: loss[p])
         if self.final_elevation_offsets:
