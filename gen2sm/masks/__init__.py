@@ -53,7 +53,7 @@ def build_masker(masker: Masker | str = "grabcut", **kwargs: Any) -> Masker:
 
 
 def automatic_masker(mask: Any, has_alpha: bool, rgb: np.ndarray, masker: Masker | None = None,
-                     white_threshold: int = 250) -> Masker | None:
+                     white_threshold: int = WHITE_THRESHOLD) -> Masker | None:
     """The masker that makes an image's mask, or ``None`` when the mask comes from elsewhere (module docstring).
 
     Args:
