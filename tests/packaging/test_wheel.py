@@ -130,15 +130,19 @@ import json
 from gen2sm import Gen2SM
 from gen2sm.config import CONFIG_DIR, available, compose
 
+from omegaconf import OmegaConf
+
 failures, count = [], 0
 presets = available("preset")
 groups = sorted(p.name for p in CONFIG_DIR.iterdir() if p.is_dir() and p.name != "preset")
+# the groups of the primary config's defaults list are chosen (group=option); the others are added (+group=option)
+chosen = {next(iter(d)) for d in OmegaConf.load(CONFIG_DIR / "gen2sm.yaml").defaults if not isinstance(d, str)}
 for preset in [None, *presets]:
     for group in groups:
         for option in available(group):
             count += 1
             try:
-                compose(preset, [f"{group}={option}"])
+                compose(preset, [f"{'' if group in chosen else '+'}{group}={option}"])
             except ValueError as exc:
                 failures.append([preset, f"{group}={option}", str(exc)])
 built = []
@@ -153,7 +157,8 @@ def test_every_preset_and_every_group_option_composes_on_the_wheel(venv):
     done = _python(venv, _COMPOSE_ALL)
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    assert {"backbone", "generator", "score", "search", "elevation", "roll", "initializer"} <= set(result["groups"])
+    assert {"backbone", "generator", "score", "search", "elevation", "roll", "initializer", "masker", "matcher",
+            "protocol"} <= set(result["groups"])
     assert result["built"] == ["demo", "fast", "light", "paper"] and result["composed"] > 100
     # a score without pose gradients with a search that has a gradient stage is refused on purpose (gen2sm.config)
     unexpected = [f for f in result["failures"] if "has no gradient in the pose" not in f[2]]
