@@ -571,6 +571,11 @@ def _train_depth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _first_existing(path: Path) -> Path | None:
+    """``path`` or the nearest folder above it that exists (``None`` if none does)."""
+    return next((above for above in (path, *path.parents) if above.exists()), None)
+
+
 def _check_folder(path: str | os.PathLike, option: str) -> None:
     """Refuse an output folder that cannot be made: the path, or a folder above it, is an existing file.
 
@@ -578,14 +583,14 @@ def _check_folder(path: str | os.PathLike, option: str) -> None:
         ValueError: naming the option, the path and what is in the way.
     """
     p = Path(path)
-    for above in (p, *p.parents):
-        if above.exists():
-            if not above.is_dir():
-                where = "is a file" if above == p else f"is under '{above}', which is a file"
-                raise ValueError(f"{option} '{path}' {where}; name a folder (it is created if missing)")
-            if not os.access(above, os.W_OK | os.X_OK):
-                raise ValueError(f"{option} '{path}': the folder '{above}' is not writable; name another folder")
-            return
+    above = _first_existing(p)
+    if above is None:
+        return
+    if not above.is_dir():
+        where = "is a file" if above == p else f"is under '{above}', which is a file"
+        raise ValueError(f"{option} '{path}' {where}; name a folder (it is created if missing)")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} '{path}': the folder '{above}' is not writable; name another folder")
 
 
 def _check_file(path: str | os.PathLike, option: str) -> None:
@@ -596,12 +601,9 @@ def _check_file(path: str | os.PathLike, option: str) -> None:
     """
     if Path(path).is_dir():
         raise ValueError(f"{option} '{path}' is a folder; name a file")
-    parent = Path(path).parent
-    for above in (parent, *parent.parents):
-        if above.exists():
-            if not above.is_dir():
-                raise ValueError(f"{option} '{path}' is under '{above}', which is a file; name a file in a folder")
-            return
+    above = _first_existing(Path(path).parent)
+    if above is not None and not above.is_dir():
+        raise ValueError(f"{option} '{path}' is under '{above}', which is a file; name a file in a folder")
 
 
 def _check_accelerator(accelerator: str, devices: int | str) -> None:
